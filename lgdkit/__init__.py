@@ -1,0 +1,16 @@
+"""lgdkit: language-driven grasp detection, from a camera image and a sentence to an executed grasp.
+
+The Python API mirrors the CLI verbs one-to-one; see docs/architecture.md.
+"""
+
+__version__ = "0.1.0"
+
+
+def load_model(name_or_path: str = "default", device: str = "cpu", text_weights: str | None = None):
+    """Load an LGD model: ``"default"`` (the embedded model) or a checkpoint directory.
+
+    Returns an ``lgdkit.model.lgd.LGD`` ready for ``model.predict(image, prompt)``.
+    """
+    from lgdkit.model.io import load_model as _load
+
+    return _load(name_or_path, device=device, text_weights=text_weights)

@@ -1,0 +1,3 @@
+from lgdkit.cli import main
+
+raise SystemExit(main())

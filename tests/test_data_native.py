@@ -1,0 +1,159 @@
+import json
+
+import numpy as np
+import pytest
+
+from lgdkit.data.native import (
+    MANIFEST_FILE,
+    SCENES_FILE,
+    NativeDataset,
+    NativeWriter,
+    decode_seg,
+    encode_seg,
+)
+from lgdkit.errors import DataFormatError
+
+INFO = {"generator_version": "test", "seed": 3, "image_size": [48, 64],
+        "category_split": {"base": ["mug"], "new": ["knife"]}, "heldout_templates": ["t9"]}
+
+
+def make_scene(k: int, h: int = 48, w: int = 64):
+    """A scene with a mug (body, handle) and a knife; the mug handle fills a known rectangle."""
+    rng = np.random.default_rng(k)
+    rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    depth = rng.random((h, w), dtype=np.float32)
+    obj = -np.ones((h, w), np.int32)
+    part = -np.ones((h, w), np.int32)
+    obj[5:20, 5:20], part[5:20, 5:20] = 0, 0      # mug body
+    obj[8:14, 20:26], part[8:14, 20:26] = 0, 1    # mug handle
+    obj[30:40, 30:60], part[30:40, 30:60] = 1, -1  # knife, no named part here
+    scene = {
+        "scene_id": f"s{k:04d}",
+        "camera": {"K": np.eye(3), "T_world_camera": np.eye(4), "width": w, "height": h},
+        "objects": [
+            {"id": 0, "category": "mug", "color": "red", "size_word": None, "parts": ["body", "handle"],
+             "pose": [0, 0, 0, 0, 0, 0, 1]},
+            {"id": 1, "category": "knife", "color": "blue", "size_word": None, "parts": ["blade", "handle"],
+             "pose": [0.1, 0, 0, 0, 0, 0, 1]},
+        ],
+    }
+    samples = [
+        {"prompt": "grasp the red mug by its handle", "split": "base", "template": "t1",
+         "target": {"object_id": 0, "category": "mug", "color": "red", "part": "handle"},
+         "grasps": np.array([[23.0, 11.0, 8.0, 4.0, 0.5], [22.5, 10.0, 7.0, 3.0, -1.0]], np.float32)},
+        {"prompt": "hand me the knife", "split": "new", "template": "t9",
+         "target": {"object_id": 1, "category": "knife", "color": "blue", "part": None},
+         "grasps": np.array([[45.0, 35.0, 12.0, 5.0, 1.2]], np.float32)},
+    ]
+    return scene, rgb, depth, encode_seg(obj, part), samples, (obj, part)
+
+
+def write(root, n, **kw):
+    with NativeWriter(root, INFO, **kw) as w:
+        for k in range(n):
+            scene, rgb, depth, seg, samples, _ = make_scene(k)
+            w.write_scene(scene, rgb, depth, seg, samples)
+
+
+def test_seg_encoding_round_trip():
+    rng = np.random.default_rng(0)
+    obj = rng.integers(-1, 200, (30, 30))
+    part = np.where(obj < 0, -1, rng.integers(-1, 15, (30, 30)))
+    o2, p2 = decode_seg(encode_seg(obj, part))
+    assert np.array_equal(o2, obj) and np.array_equal(p2, part)
+    assert encode_seg(np.array([[-1, 0, 2]]), np.array([[-1, 3, 0]])).tolist() == [[0, 19, 48]]
+
+
+def test_round_trip(tmp_path):
+    import cv2
+
+    write(tmp_path / "ds", 3)
+    ds = NativeDataset(tmp_path / "ds")
+    assert len(ds) == 6 and len(ds.scenes) == 3
+    assert ds.info["counts"] == {"scenes": 3, "samples": 6, "samples_per_split": {"base": 3, "new": 3},
+                                 "grasps": 9}
+    assert ds.heldout_templates == ["t9"] and ds.category_split["new"] == ["knife"]
+    scene, rgb, depth, seg, samples, (obj, part) = make_scene(1)
+    s = ds[2]
+    assert s.id == "s0001_00" and s.scene_id == "s0001" and s.image.is_absolute()
+    assert s.prompt == samples[0]["prompt"] and s.target.part == "handle" and s.target.color == "red"
+    assert s.split == "base" and s.template == "t1"
+    np.testing.assert_allclose(s.grasps, samples[0]["grasps"], atol=1e-4)
+    assert s.grasps.dtype == np.float32 and s.grasps.shape == (2, 5)
+    assert np.array_equal(cv2.imread(str(s.image))[..., ::-1], rgb)  # PNG is lossless
+    assert np.array_equal(np.load(s.depth), depth)
+    assert np.array_equal(ds.target_mask(s), (obj == 0) & (part == 1))
+    knife = ds[3]
+    assert np.array_equal(ds.target_mask(knife), obj == 1)  # whole object when part is null
+    assert ds.index_of("s0002_01") == 5
+    assert ds.validate() == {"scenes": 3, "samples": 6}
+
+
+def test_resume_and_kill_safety(tmp_path):
+    root = tmp_path / "ds"
+    write(root, 2)
+    # A killed run: the manifest lines of scene 2 and half of its scene line made it to disk.
+    scene, rgb, depth, seg, samples, _ = make_scene(2)
+    with open(root / MANIFEST_FILE, "a") as f:
+        f.write(json.dumps({**samples[1], "id": "s0002_01", "image": "images/s0002.png", "depth": None,
+                            "scene_id": "s0002", "grasps": samples[1]["grasps"].tolist()}) + "\n")
+    with open(root / SCENES_FILE, "a") as f:
+        f.write('{"scene_id": "s0002", "ima')
+    ds = NativeDataset(root)  # the reader skips the unterminated line and the uncommitted samples
+    assert len(ds) == 4 and set(ds.scenes) == {"s0000", "s0001"}
+    with pytest.raises(DataFormatError, match=f"{SCENES_FILE} line 3: unterminated"):
+        ds.validate()
+    with NativeWriter(root, INFO) as w:  # resume: cleans up, then continues
+        assert w.done_scene_ids() == {"s0000", "s0001"}
+        w.write_scene(scene, rgb, depth, seg, samples)
+    ds = NativeDataset(root)
+    assert len(ds) == 6 and ds.validate()["scenes"] == 3
+    assert ds.info["counts"]["samples"] == 6
+    with pytest.raises(DataFormatError, match="different 'seed'"):
+        NativeWriter(root, {**INFO, "seed": 4})
+    with NativeWriter(root, INFO, resume=False) as w:
+        assert w.done_scene_ids() == set()
+    assert len(NativeDataset(root)) == 0
+
+
+def test_validate_reports_first_bad_line(tmp_path):
+    root = tmp_path / "ds"
+    write(root, 3)
+    lines = (root / MANIFEST_FILE).read_text().splitlines()
+    bad = json.loads(lines[3])
+    bad["grasps"][0] = bad["grasps"][0][:4]
+    lines[3] = json.dumps(bad)
+    bad2 = json.loads(lines[5])
+    bad2["split"] = "seen"
+    lines[5] = json.dumps(bad2)
+    (root / MANIFEST_FILE).write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFormatError, match=r"manifest.jsonl line 4: grasps\[0\] must be a list of 5"):
+        NativeDataset(root)
+    lines[3] = "{not json"
+    (root / MANIFEST_FILE).write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFormatError, match="manifest.jsonl line 4: not valid JSON"):
+        NativeDataset(root)
+
+
+def test_validate_cross_references(tmp_path):
+    root = tmp_path / "ds"
+    write(root, 2)
+    lines = (root / MANIFEST_FILE).read_text().splitlines()
+    bad = json.loads(lines[2])
+    bad["target"]["part"] = "spout"
+    lines[2] = json.dumps(bad)
+    (root / MANIFEST_FILE).write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFormatError, match="manifest.jsonl line 3: target.part 'spout'"):
+        NativeDataset(root).validate()
+    write(root, 2, resume=False)
+    (root / "seg" / "s0001.png").unlink()
+    with pytest.raises(DataFormatError, match="scenes.jsonl line 2: seg file seg/s0001.png does not exist"):
+        NativeDataset(root).validate()
+
+
+def test_writer_rejects_bad_samples(tmp_path):
+    scene, rgb, depth, seg, samples, _ = make_scene(0)
+    samples[0]["target"]["object_id"] = 7
+    with NativeWriter(tmp_path / "ds", INFO) as w, pytest.raises(ValueError, match="object_id 7"):
+        w.write_scene(scene, rgb, depth, seg, samples)
+    assert len(NativeDataset(tmp_path / "ds")) == 0

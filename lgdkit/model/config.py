@@ -1,0 +1,124 @@
+"""``LGDConfig``: every size, the schedule, normalisation and grasp parameterisation of an LGD model.
+
+Saved as ``config.json`` inside every checkpoint and export; ``LGDConfig.from_dict`` rebuilds it, so loading
+a model needs no flags. Presets: ``tiny`` (tests), ``cpu`` (the embedded default model, trainable on two CPU
+cores in about an hour), ``paper`` (the paper's sizes: ResNet-50, 6 fusion layers).
+
+Grasp parameterisation (the paper's M = 5 parameters x, y, w, h, θ, made continuous): the model's grasp
+vector has ``GRASP_DIM = 6`` entries, all in [-1, 1] on the letterboxed ``image_size`` square:
+``(2x/S - 1, 2y/S - 1, 2w/(S·size_max_frac) - 1, 2h/(S·size_max_frac) - 1, cos 2θ, sin 2θ)``. The angle is
+encoded by (cos 2θ, sin 2θ) because a rectangle is the same under θ ≡ θ + π; M in the contrastive hinge is 6.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+GRASP_DIM = 6
+
+
+@dataclass
+class LGDConfig:
+    # --- input ---
+    image_size: int = 224
+    """Side of the square (letterboxed) model input, pixels."""
+    size_max_frac: float = 0.5
+    """Largest grasp w or h the parameterisation covers, as a fraction of image_size."""
+
+    # --- encoders ---
+    vision: str = "efficientnet_lite0"
+    """Vision backbone: efficientnet_lite0 | resnet50 | tiny (lgdkit.model.vision)."""
+    vision_pretrained: bool = True
+    """Load ImageNet weights for the backbone (from the installed weight package or vision_weights)."""
+    vision_weights: str | None = None
+    """Optional local state-dict file for the backbone (e.g. ResNet-50 weights)."""
+    vision_freeze: str = "all"
+    """Backbone training: all (frozen; features can be cached) | partial | none."""
+    vision_multi_scale: bool = True
+    """EfficientNet: concatenate the stride-32 stage (upsampled) to the stride-16 features."""
+    text: str = "minilm"
+    """Text encoder: minilm | none (the paper's 'LGD (no text)': no prompt, plain grasp detection)."""
+    text_max_len: int = 32
+    """Prompt tokens kept (incl. [CLS] and [SEP])."""
+
+    # --- fusion (ALBEF-style multimodal encoder) ---
+    d_model: int = 256
+    """Width of the fusion transformer (image and text tokens are projected to it)."""
+    n_heads: int = 8
+    image_layers: int = 1
+    """Self-attention layers over image patches before fusion (context for CNN features)."""
+    fusion_layers: int = 3
+    """Multimodal layers: text self-attention, cross-attention to image patches, FFN (paper: 6)."""
+    d_vl: int = 1024
+    """ℓ: size of the joint vision-language vector z_vl*."""
+    dropout: float = 0.1
+
+    # --- denoiser f(x_t, t, x̃0, z_vl) ---
+    d_ts: int = 32
+    d_vlp: int = 256
+    """d_vl of the paper: z_vl* is embedded to this size in the denoiser."""
+    d_df: int = 256
+    denoiser_hidden: int = 512
+    denoiser_layers: int = 3
+    use_x0_tilde: bool = True
+    """Condition the denoiser on the attention-derived estimate x̃0 (ablation: False)."""
+
+    # --- diffusion ---
+    T: int = 1000
+    sampler: str = "ddim"
+    """Default sampler for predict: ddim | ddpm."""
+    steps: int = 10
+    """Default DDIM steps (ddpm always uses T)."""
+    samples: int = 8
+    """Default grasp samples K per query."""
+    score_sigma: float = 0.15
+    """Kernel width (grasp-vector units) of the agreement term of the ranking score."""
+
+    # --- loss ---
+    lambda_contrastive: float = 1.0
+    """Weight of L_contrastive (ablation: 0)."""
+    contrastive_t: str = "sampled"
+    """Timestep the contrastive term is evaluated at: T (the paper's equation) | sampled (the diffusion t)."""
+    diffusion_repeats: int = 4
+    """Noise draws (t, ε, GT grasp) per fused sample and step: fusion runs once, the cheap denoiser K times."""
+
+    preset: str = "cpu"
+    notes: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> LGDConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            from lgdkit.errors import ModelFileError
+
+            raise ModelFileError(f"config.json has unknown fields {sorted(unknown)}: written by a newer lgdkit?")
+        return cls(**d)
+
+
+PRESETS: dict[str, dict] = {
+    "tiny": dict(vision="tiny", vision_pretrained=False, d_model=64, n_heads=4, image_layers=0, fusion_layers=1,
+                 d_vl=128, d_vlp=64, d_df=64, denoiser_hidden=128, denoiser_layers=2, T=1000, steps=5,
+                 samples=4, dropout=0.0),
+    "cpu": dict(),
+    "paper": dict(vision="resnet50", vision_pretrained=False, vision_multi_scale=False, fusion_layers=6,
+                  image_layers=0, d_model=256),
+}
+
+
+def make_config(preset: str = "cpu", **overrides) -> LGDConfig:
+    if preset not in PRESETS:
+        from lgdkit.errors import InputError
+
+        raise InputError(f"unknown preset '{preset}': choose one of {', '.join(PRESETS)}.")
+    kw = dict(PRESETS[preset])
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return LGDConfig(preset=preset, **kw)

@@ -1,0 +1,119 @@
+"""Gaussian diffusion over grasp vectors: cosine schedule, x0-prediction, DDPM and DDIM samplers.
+
+Everything here is TorchScript-friendly: the schedule lives in buffers, samplers are plain loops over
+tensors, and noise comes from :func:`gaussian_noise`, a counter-based generator written in tensor ops, so that
+eager, TorchScript and C++ runs draw bit-identical noise for the same seed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def cosine_alpha_bar(T: int, s: float = 0.008) -> torch.Tensor:
+    """ᾱ_t for t = 1..T (index t-1) of Nichol & Dhariwal's cosine schedule, shape [T], float64->float32."""
+    steps = torch.arange(T + 1, dtype=torch.float64)
+    f = torch.cos(((steps / T) + s) / (1 + s) * math.pi / 2) ** 2
+    alpha_bar = f / f[0]
+    betas = (1 - alpha_bar[1:] / alpha_bar[:-1]).clamp(max=0.999)
+    return torch.cumprod(1 - betas, dim=0).float()
+
+
+def _mix(x: torch.Tensor) -> torch.Tensor:
+    # An integer hash kept below 2**31 so that int64 products never overflow (same result everywhere).
+    m = 0x7FFFFFFF
+    x = ((x ^ (x >> 16)) * 0x45D9F3B) & m
+    x = ((x ^ (x >> 16)) * 0x45D9F3B) & m
+    x = (x ^ (x >> 16)) & m
+    return x
+
+
+def gaussian_noise(seed: int, n: int, offset: int = 0) -> torch.Tensor:
+    """``n`` standard-normal floats [n] for ``seed``; ``offset`` selects a disjoint stream (e.g. per step).
+
+    Box-Muller over two hashed uniforms per value. Deterministic across eager / TorchScript / libtorch.
+    """
+    idx = torch.arange(n, dtype=torch.int64) + offset * 1000003
+    base = (seed * 2654435 + 12345) & 0x7FFFFFFF
+    a = _mix(_mix(idx * 2 + base) + 7)
+    b = _mix(_mix(idx * 2 + 1 + base) + 13)
+    u1 = (a.double() + 0.5) / 2147483648.0
+    u2 = (b.double() + 0.5) / 2147483648.0
+    z = torch.sqrt(-2.0 * torch.log(u1)) * torch.cos(2.0 * math.pi * u2)
+    return z.float()
+
+
+class GaussianDiffusion(nn.Module):
+    """The forward process q(x_t | x_0) and the reverse samplers, for x0-predicting denoisers.
+
+    Timesteps are integers t in [1, T]; ``alpha_bar[t - 1]`` is ᾱ_t. Vectors are [B, D] in [-1, 1].
+    """
+
+    def __init__(self, T: int = 1000, clip: bool = True):
+        super().__init__()
+        self.T = T
+        self.clip = clip
+        self.register_buffer("alpha_bar", cosine_alpha_bar(T), persistent=False)
+
+    def ab(self, t: torch.Tensor) -> torch.Tensor:
+        """ᾱ_t for integer timesteps t [B] (1..T) -> [B, 1]."""
+        return self.alpha_bar[t - 1].unsqueeze(-1)
+
+    def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        ab = self.ab(t)
+        return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
+
+    def ddim_timesteps(self, steps: int) -> list[int]:
+        """``steps`` timesteps from T down to 1, evenly spaced (``steps == T`` gives every step)."""
+        steps = max(1, min(steps, self.T))
+        out: list[int] = []
+        for i in range(steps):
+            t = int(round(self.T - i * (self.T - 1) / max(steps - 1, 1))) if steps > 1 else self.T
+            out.append(max(1, min(self.T, t)))
+        return out
+
+    def ab_at(self, t: int) -> torch.Tensor:
+        """ᾱ_t as a 0-d tensor, with ᾱ_0 = 1."""
+        if t <= 0:
+            return torch.ones((), dtype=self.alpha_bar.dtype, device=self.alpha_bar.device)
+        return self.alpha_bar[t - 1]
+
+    def ddim_step(self, x_t: torch.Tensor, x0_hat: torch.Tensor, t: int, t_prev: int) -> torch.Tensor:
+        """Deterministic DDIM (eta = 0) from t to t_prev (< t; 0 = the end) given the predicted x0."""
+        ab_t = self.ab_at(t)
+        ab_prev = self.ab_at(t_prev)
+        eps = (x_t - ab_t.sqrt() * x0_hat) / (1 - ab_t).clamp(min=1e-12).sqrt()
+        return ab_prev.sqrt() * x0_hat + (1 - ab_prev).sqrt() * eps
+
+    def ddpm_step(self, x_t: torch.Tensor, x0_hat: torch.Tensor, t: int, noise: torch.Tensor) -> torch.Tensor:
+        """Ancestral step t -> t-1 with the fixed-small posterior variance (no noise at t = 1)."""
+        ab_t = self.ab_at(t)
+        ab_prev = self.ab_at(t - 1)
+        beta_t = 1 - ab_t / ab_prev
+        c0 = ab_prev.sqrt() * beta_t / (1 - ab_t)
+        ct = (1 - beta_t).sqrt() * (1 - ab_prev) / (1 - ab_t)
+        mean = c0 * x0_hat + ct * x_t
+        if t <= 1:
+            return mean
+        var = beta_t * (1 - ab_prev) / (1 - ab_t)
+        return mean + var.sqrt() * noise
+
+
+def contrastive_loss(x0_tilde: torch.Tensor, x_t: torch.Tensor, alpha_bar_t: torch.Tensor) -> torch.Tensor:
+    """The paper's L_contrastive = max(0, ||(sqrt(ᾱ) x̃0 - x_t) / sqrt(1 - ᾱ)||² - M), per sample [B].
+
+    ``x0_tilde`` and ``x_t`` are [B, M]; ``alpha_bar_t`` is [B, 1] (ᾱ at the timestep it is evaluated at).
+    """
+    M = x0_tilde.shape[-1]
+    u = (alpha_bar_t.sqrt() * x0_tilde - x_t) / (1 - alpha_bar_t).clamp(min=1e-8).sqrt()
+    return torch.relu(u.pow(2).sum(-1) - M)
+
+
+def contrastive_unhinged(x0_tilde: torch.Tensor, x_t: torch.Tensor, alpha_bar_t: torch.Tensor) -> torch.Tensor:
+    """||(sqrt(ᾱ) x̃0 - x_t) / sqrt(1 - ᾱ)||² - M without the hinge (Proposition 1's quantity), [B]."""
+    M = x0_tilde.shape[-1]
+    u = (alpha_bar_t.sqrt() * x0_tilde - x_t) / (1 - alpha_bar_t).clamp(min=1e-8).sqrt()
+    return u.pow(2).sum(-1) - M

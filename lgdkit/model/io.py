@@ -1,0 +1,137 @@
+"""Checkpoints: ``config.json`` + ``model.safetensors`` (plain tensors, no pickles).
+
+Weights that come from installed pretrained packages and are not trained (the frozen text encoder, a frozen
+backbone) are not stored: the loader rebuilds them from the packages, so a default model stays small.
+``load_model("default")`` reads the embedded model under ``lgdkit/assets/default``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import torch
+
+from lgdkit import __version__
+from lgdkit.errors import ModelFileError
+from lgdkit.model.config import LGDConfig
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+DEFAULT_MODEL = ASSETS / "default"
+FORMAT_VERSION = 1
+
+
+def trainable_state(model) -> dict:
+    """The state dict minus the frozen pretrained prefixes (and non-persistent buffers)."""
+    skip = tuple(model.frozen_prefixes())
+    return {k: v for k, v in model.state_dict().items() if not k.startswith(skip)}
+
+
+def write_model_dir(model, out_dir, dtype: torch.dtype | None = None, extra: dict | None = None,
+                    state: dict | None = None) -> Path:
+    """Write ``config.json`` + ``model.safetensors`` into ``out_dir`` atomically (temp dir + rename)."""
+    from safetensors.torch import save_file
+
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out_dir.name + ".tmp", dir=out_dir.parent))
+    try:
+        sd = state if state is not None else trainable_state(model)
+        tensors = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v).detach().cpu().contiguous()
+                   for k, v in sd.items()}
+        save_file(tensors, str(tmp / "model.safetensors"),
+                  metadata={"format": "lgdkit", "format_version": str(FORMAT_VERSION), "lgdkit": __version__})
+        meta = {"format": "lgdkit", "format_version": FORMAT_VERSION, "lgdkit_version": __version__,
+                "config": model.cfg.to_dict()}
+        meta.update(extra or {})
+        (tmp / "config.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+        replace_dir(tmp, out_dir)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out_dir
+
+
+def replace_dir(src: Path, dst: Path) -> None:
+    """Atomically put directory ``src`` at ``dst`` (the old one, if any, is kept until the swap is done)."""
+    old = dst.with_name(dst.name + ".old")
+    if dst.exists():
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(dst, old)
+    os.replace(src, dst)
+    if old.exists():
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def resolve_model_dir(name_or_path) -> Path:
+    if str(name_or_path) == "default":
+        if not (DEFAULT_MODEL / "config.json").exists():
+            raise ModelFileError("the embedded default model is not installed in this lgdkit build "
+                                 "(run `make default-model`, or pass --model PATH).")
+        return DEFAULT_MODEL
+    p = Path(name_or_path)
+    if p.is_dir() and not (p / "config.json").exists() and (p / "checkpoint" / "config.json").exists():
+        p = p / "checkpoint"  # a training run directory
+    if not p.exists():
+        raise ModelFileError(f"model '{name_or_path}' not found: pass 'default' or a checkpoint directory.")
+    if p.is_file():
+        if p.suffix == ".ts":
+            raise ModelFileError(f"{p} is a TorchScript export: load it with torch.jit.load, not as a checkpoint.")
+        raise ModelFileError(f"{p} is a file: a checkpoint is a directory with config.json and model.safetensors.")
+    return p
+
+
+def read_config(model_dir: Path) -> tuple[LGDConfig, dict]:
+    try:
+        meta = json.loads((model_dir / "config.json").read_text())
+    except FileNotFoundError:
+        raise ModelFileError(f"{model_dir} has no config.json: not an lgdkit checkpoint.") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ModelFileError(f"{model_dir}/config.json is corrupted ({err.__class__.__name__}).") from None
+    if not isinstance(meta, dict) or meta.get("format") != "lgdkit" or "config" not in meta:
+        raise ModelFileError(f"{model_dir}/config.json is not an lgdkit model config.")
+    if int(meta.get("format_version", 0)) > FORMAT_VERSION:
+        raise ModelFileError(f"{model_dir} was written by a newer lgdkit (format {meta['format_version']}); "
+                             f"this is lgdkit {__version__}.")
+    return LGDConfig.from_dict(meta["config"]), meta
+
+
+def load_model(name_or_path="default", device: str = "cpu", text_weights: str | None = None):
+    """Rebuild an LGD model from a checkpoint directory (or ``"default"``); needs no other flags."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    from lgdkit.model.lgd import LGD
+
+    model_dir = resolve_model_dir(name_or_path)
+    cfg, _ = read_config(model_dir)
+    if device == "cuda" and not torch.cuda.is_available():
+        from lgdkit.errors import InputError
+
+        raise InputError("--device cuda was asked for but no CUDA device is available.")
+    model = LGD(cfg, text_weights=text_weights)
+    try:
+        tensors = load_file(str(model_dir / "model.safetensors"))
+    except FileNotFoundError:
+        raise ModelFileError(f"{model_dir} has no model.safetensors.") from None
+    except (SafetensorError, OSError, ValueError) as err:
+        raise ModelFileError(f"{model_dir}/model.safetensors is corrupted ({err}).") from None
+    expected = trainable_state(model)
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(model.state_dict()))
+    if missing or unexpected:
+        raise ModelFileError(f"{model_dir} does not match its config ({len(missing)} missing, {len(unexpected)} "
+                             f"unexpected tensors, e.g. {(missing or unexpected)[0]}).")
+    sd = model.state_dict()
+    for k, v in tensors.items():
+        if sd[k].shape != v.shape:
+            raise ModelFileError(f"{model_dir}: tensor {k} has shape {tuple(v.shape)}, "
+                                 f"config says {tuple(sd[k].shape)}.")
+        sd[k] = v.to(sd[k].dtype)
+    model.load_state_dict(sd)
+    model.model_dir = str(model_dir)
+    return model.to(device).eval()

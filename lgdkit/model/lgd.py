@@ -1,0 +1,523 @@
+"""The LGD model: vision + text encoders, ALBEF-style fusion, attention-derived x̃0, and an x0-predicting
+diffusion denoiser f(x_t, t, x̃0, z_vl) over grasp vectors (see ``config.py`` for the parameterisation).
+
+Two layers:
+- ``LGDCore`` (``torch.jit.script``-able): everything on the inference path, image pre-processing and grasp
+  post-processing included. ``LGDCore.infer(image, prompt, seed, steps, samples, ddpm)`` is what the
+  TorchScript export runs.
+- ``LGD`` (Python): the contract ``loss, logs = model.training_loss(batch)`` and
+  ``pred = model.predict(image, prompt, ...)``; it owns an ``LGDCore`` and adds caching and numpy I/O.
+
+Shapes: B batch, K samples per query, N = gh·gw image patches (196 at 224 px), L text tokens, D = 6.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from lgdkit.model.config import GRASP_DIM, LGDConfig
+from lgdkit.model.diffusion import GaussianDiffusion, contrastive_loss, gaussian_noise
+
+
+class GraspCodec(nn.Module):
+    """Pixel grasps [..., 5] (x, y, w, h, θ) on the S×S model input <-> grasp vectors [..., 6] in [-1, 1]."""
+
+    def __init__(self, image_size: int, size_max_frac: float):
+        super().__init__()
+        self.S = float(image_size)
+        self.size_max = float(image_size) * size_max_frac
+
+    def encode(self, g: Tensor) -> Tensor:
+        x = g[..., 0] / self.S * 2 - 1
+        y = g[..., 1] / self.S * 2 - 1
+        w = (g[..., 2] / self.size_max).clamp(0.0, 1.0) * 2 - 1
+        h = (g[..., 3] / self.size_max).clamp(0.0, 1.0) * 2 - 1
+        return torch.stack([x, y, w, h, torch.cos(2 * g[..., 4]), torch.sin(2 * g[..., 4])], dim=-1)
+
+    def decode(self, v: Tensor) -> Tensor:
+        v = v.clamp(-1.0, 1.0)
+        x = (v[..., 0] + 1) / 2 * self.S
+        y = (v[..., 1] + 1) / 2 * self.S
+        w = (v[..., 2] + 1) / 2 * self.size_max
+        h = (v[..., 3] + 1) / 2 * self.size_max
+        theta = 0.5 * torch.atan2(v[..., 5], v[..., 4])
+        # normalise to [-pi/2, pi/2)
+        theta = torch.remainder(theta + math.pi / 2, math.pi) - math.pi / 2
+        return torch.stack([x, y, w, h, theta], dim=-1)
+
+
+def timestep_embedding(t: Tensor, dim: int) -> Tensor:
+    """Sinusoidal embedding of integer timesteps t [B] -> [B, dim]."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
+    args = t.float().unsqueeze(-1) * freqs.unsqueeze(0)
+    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
+
+
+def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.SiLU(), nn.Linear(d_hidden, d_out))
+
+
+class FusionLayer(nn.Module):
+    """One ALBEF multimodal layer: text self-attention, cross-attention (text -> image patches), FFN.
+
+    Pre-LayerNorm. Returns the text stream and the cross-attention weights [B, L, N] (head-averaged).
+    """
+
+    def __init__(self, d: int, heads: int, dropout: float):
+        super().__init__()
+        self.n1 = nn.LayerNorm(d)
+        self.self_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.n2 = nn.LayerNorm(d)
+        self.n_img = nn.LayerNorm(d)
+        self.cross_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.n3 = nn.LayerNorm(d)
+        self.ffn = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Dropout(dropout), nn.Linear(4 * d, d))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, text: Tensor, text_pad: Tensor, img: Tensor) -> Tuple[Tensor, Tensor]:
+        h = self.n1(text)
+        a, _ = self.self_attn(h, h, h, key_padding_mask=text_pad, need_weights=False)
+        text = text + self.drop(a)
+        h = self.n2(text)
+        kv = self.n_img(img)
+        a, w = self.cross_attn(h, kv, kv, need_weights=True, average_attn_weights=True)
+        text = text + self.drop(a)
+        text = text + self.drop(self.ffn(self.n3(text)))
+        assert w is not None
+        return text, w
+
+
+class Denoiser(nn.Module):
+    """f(x_t, t, x̃0, z_vl*) -> x̂0, built from the paper's MLPs (Eqs. 6-9): z_ts = MLP(t) [d_ts],
+    z_vl = MLP(z_vl*) [d_vl], z_df = MLP(x_t) [d_df], plus z_est = MLP(x̃0) [d_df] (the paper's x̃0 input),
+    concatenated and decoded by a residual MLP to x̂0 [D]."""
+
+    def __init__(self, cfg: LGDConfig):
+        super().__init__()
+        self.d_ts = cfg.d_ts
+        self.use_x0_tilde = cfg.use_x0_tilde
+        self.ts = mlp(cfg.d_ts, cfg.d_ts * 4, cfg.d_ts)
+        self.vl = mlp(cfg.d_vl, cfg.d_vlp, cfg.d_vlp)
+        self.df = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
+        self.est = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
+        d_in = cfg.d_ts + cfg.d_vlp + cfg.d_df + (cfg.d_df if cfg.use_x0_tilde else 0)
+        hid = cfg.denoiser_hidden
+        self.inp = nn.Linear(d_in, hid)
+        self.blocks = nn.ModuleList(
+            [nn.Sequential(nn.LayerNorm(hid), nn.Linear(hid, hid), nn.SiLU(), nn.Linear(hid, hid))
+             for _ in range(cfg.denoiser_layers)]
+        )
+        self.out = nn.Sequential(nn.LayerNorm(hid), nn.Linear(hid, GRASP_DIM))
+
+    def forward(self, x_t: Tensor, t: Tensor, x0_tilde: Tensor, z_vl: Tensor) -> Tensor:
+        parts = [self.ts(timestep_embedding(t, self.d_ts)), self.vl(z_vl), self.df(x_t)]
+        if self.use_x0_tilde:
+            parts.append(self.est(x0_tilde))
+        h = self.inp(torch.cat(parts, dim=-1))
+        for blk in self.blocks:
+            h = h + blk(h)
+        return self.out(h)
+
+
+class LGDHead(nn.Module):
+    """Fusion + x̃0 + denoiser: everything trained on top of the (possibly frozen) encoders."""
+
+    def __init__(self, cfg: LGDConfig, vision_channels: int, text_dim: int):
+        super().__init__()
+        d = cfg.d_model
+        self.use_text = cfg.text != "none"
+        self.grid = cfg.image_size // 16
+        n = self.grid * self.grid
+        self.img_proj = nn.Sequential(nn.Linear(vision_channels, d), nn.LayerNorm(d))
+        self.img_pos = nn.Parameter(torch.randn(1, n, d) * 0.02)
+        self.img_layers = nn.ModuleList(
+            [nn.TransformerEncoderLayer(d, cfg.n_heads, 4 * d, cfg.dropout, batch_first=True, norm_first=True)
+             for _ in range(cfg.image_layers)]
+        )
+        # (ii-b): text token states -> d (the paper's MLP after the text encoder)
+        self.text_proj = mlp(text_dim, d, d)
+        self.query = nn.Parameter(torch.randn(1, 1, d) * 0.02)  # the no-text mode's only "text" token
+        self.fusion = nn.ModuleList([FusionLayer(d, cfg.n_heads, cfg.dropout) for _ in range(cfg.fusion_layers)])
+        self.norm = nn.LayerNorm(d)
+        self.z_vl = mlp(2 * d, cfg.d_vl, cfg.d_vl)
+        self.est_head = mlp(2 * d, d, 4)  # x̃0's w, h, cos 2θ, sin 2θ from attention-pooled features
+        ys = (torch.arange(self.grid, dtype=torch.float32) + 0.5) / self.grid * 2 - 1
+        yy, xx = torch.meshgrid(ys, ys, indexing="ij")
+        self.register_buffer("patch_xy", torch.stack([xx.flatten(), yy.flatten()], -1), persistent=False)
+        self.denoiser = Denoiser(cfg)
+
+    def fuse(self, patches: Tensor, text_tokens: Tensor, text_mask: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
+        """patches [B, C, gh, gw], text_tokens [B, L, Dt], text_mask [B, L] (True = real token) ->
+        attention [B, N] (the guiding region, sums to 1), z_vl* [B, ℓ], x̃0 [B, 6]."""
+        B = patches.shape[0]
+        img = self.img_proj(patches.flatten(2).transpose(1, 2)) + self.img_pos
+        for layer in self.img_layers:
+            img = layer(img)
+        if self.use_text:
+            text = self.text_proj(text_tokens)
+            pad = text_mask.to(torch.int64) == 0
+        else:
+            text = self.query.expand(B, 1, self.query.shape[-1])
+            pad = torch.zeros(B, 1, dtype=torch.bool, device=patches.device)
+        attn = torch.zeros(B, img.shape[1], device=patches.device)
+        for layer in self.fusion:
+            text, w = layer(text, pad, img)
+            attn = w[:, 0]  # the [CLS] query's attention over patches, last layer
+        cls = self.norm(text[:, 0])
+        pooled = torch.bmm(attn.unsqueeze(1), img).squeeze(1)
+        feats = torch.cat([cls, pooled], dim=-1)
+        z_vl = self.z_vl(feats)
+        centre = attn @ self.patch_xy  # soft-argmax of the attention map, in [-1, 1]
+        x0_tilde = torch.cat([centre, torch.tanh(self.est_head(feats))], dim=-1)
+        return attn, z_vl, x0_tilde
+
+
+@dataclass
+class Prediction:
+    """Grasps for one query, in the original image's pixels (docs/architecture.md convention)."""
+
+    grasps: np.ndarray  # float32 [K, 6]: x, y, w, h, theta, score (sorted, best first)
+    attention: np.ndarray  # float32 [H, W] in [0, 1]: the prompt's guiding region
+    timing_ms: dict = field(default_factory=dict)
+
+
+class NullTokenizer(nn.Module):
+    """No-text mode: every prompt is the same single token."""
+
+    def forward(self, text: str) -> Tensor:
+        return torch.zeros(1, dtype=torch.int64)
+
+
+class NullTextEncoder(nn.Module):
+    def __init__(self, dim: int = 1):
+        super().__init__()
+        self.dim = dim
+
+    def forward(self, ids: Tensor, attention_mask: Tensor) -> Tuple[Tensor, Tensor]:
+        B, L = ids.shape[0], ids.shape[1]
+        return torch.zeros(B, L, self.dim), torch.zeros(B, self.dim)
+
+
+class LGDCore(nn.Module):
+    """The scriptable inference path: pre-processing, encoders, fusion, sampler, ranking, post-processing."""
+
+    def __init__(self, cfg: LGDConfig, vision: nn.Module, tokenizer: nn.Module, text_encoder: nn.Module,
+                 text_dim: int):
+        super().__init__()
+        self.S = cfg.image_size
+        self.T = cfg.T
+        self.score_sigma = cfg.score_sigma
+        self.vision = vision
+        self.tokenizer = tokenizer
+        self.text_encoder = text_encoder
+        self.head = LGDHead(cfg, int(vision.out_channels), text_dim)
+        self.codec = GraspCodec(cfg.image_size, cfg.size_max_frac)
+        self.diffusion = GaussianDiffusion(cfg.T)
+
+    # ---- pre/post-processing (the single source of truth for train, predict and export) ----
+    def letterbox(self, image: Tensor) -> Tuple[Tensor, float, float, float]:
+        """uint8 [H, W, 3] of any size -> uint8 [1, 3, S, S] (aspect kept, centred, grey padding), scale, pads."""
+        H, W = int(image.shape[0]), int(image.shape[1])
+        scale = float(self.S) / float(max(H, W))
+        nh = max(1, min(self.S, int(round(H * scale))))
+        nw = max(1, min(self.S, int(round(W * scale))))
+        x = image.permute(2, 0, 1).unsqueeze(0).float()
+        if nh != H or nw != W:
+            x = F.interpolate(x, size=[nh, nw], mode="bilinear", align_corners=False, antialias=True)
+        pad_y = (self.S - nh) // 2
+        pad_x = (self.S - nw) // 2
+        canvas = torch.full([1, 3, self.S, self.S], 114.0, device=image.device)
+        canvas[:, :, pad_y:pad_y + nh, pad_x:pad_x + nw] = x
+        return canvas.round().clamp(0, 255).to(torch.uint8), scale, float(pad_x), float(pad_y)
+
+    def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float) -> Tensor:
+        """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox)."""
+        out = grasps.clone()
+        out[..., 0] = (grasps[..., 0] - pad_x) / scale
+        out[..., 1] = (grasps[..., 1] - pad_y) / scale
+        out[..., 2] = grasps[..., 2] / scale
+        out[..., 3] = grasps[..., 3] / scale
+        return out
+
+    def attention_image(self, attn: Tensor, H: int, W: int, scale: float, pad_x: float, pad_y: float) -> Tensor:
+        """Patch attention [N] -> [H, W] over the original image, scaled to [0, 1]."""
+        g = self.head.grid
+        a = attn.reshape(1, 1, g, g)
+        a = F.interpolate(a, size=[self.S, self.S], mode="bilinear", align_corners=False)
+        nh = max(1, min(self.S, int(round(H * scale))))
+        nw = max(1, min(self.S, int(round(W * scale))))
+        a = a[:, :, int(pad_y):int(pad_y) + nh, int(pad_x):int(pad_x) + nw]
+        a = F.interpolate(a, size=[H, W], mode="bilinear", align_corners=False)[0, 0]
+        return a / a.max().clamp(min=1e-12)
+
+    # ---- encoders ----
+    @torch.jit.export
+    def encode_image(self, images: Tensor) -> Tensor:
+        """uint8 [B, 3, S, S] -> patch features [B, C, gh, gw]."""
+        return self.vision(self.vision.preprocess(images))
+
+    @torch.jit.export
+    def encode_prompt(self, prompt: str) -> Tuple[Tensor, Tensor]:
+        """One prompt -> token states [1, L, Dt], mask [1, L]."""
+        ids = self.tokenizer(prompt).unsqueeze(0)
+        mask = torch.ones_like(ids)
+        tokens, _ = self.text_encoder(ids, mask)
+        return tokens, mask
+
+    # ---- sampling ----
+    @torch.jit.export
+    def sample(self, patches: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
+               ddpm: bool) -> Tuple[Tensor, Tensor, Tensor]:
+        """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N]. Features are computed once per query;
+        the K samples of all B queries run through the denoiser together at every step."""
+        attn, z_vl, x0_tilde = self.head.fuse(patches, tokens, mask)
+        B = patches.shape[0]
+        K = samples
+        D = x0_tilde.shape[-1]
+        z_rep = z_vl.unsqueeze(1).expand(B, K, z_vl.shape[-1]).reshape(B * K, -1)
+        est_rep = x0_tilde.unsqueeze(1).expand(B, K, D).reshape(B * K, D)
+        n = B * K * D
+        x = gaussian_noise(seed, n, 0).to(patches.device).reshape(B * K, D)
+        x0_hat = x
+        if ddpm:
+            ts = list(range(self.T, 0, -1))
+        else:
+            ts = self.diffusion.ddim_timesteps(steps)
+        for i in range(len(ts)):
+            t = ts[i]
+            tt = torch.full([B * K], t, dtype=torch.int64, device=patches.device)
+            x0_hat = self.head.denoiser(x, tt, est_rep, z_rep).clamp(-1.0, 1.0)
+            if ddpm:
+                noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
+                x = self.diffusion.ddpm_step(x, x0_hat, t, noise)
+            else:
+                t_prev = ts[i + 1] if i + 1 < len(ts) else 0
+                x = self.diffusion.ddim_step(x, x0_hat, t, t_prev)
+        x0 = x0_hat.reshape(B, K, D)
+        return x0, self.rank(x0, attn), attn
+
+    def rank(self, x0: Tensor, attn: Tensor) -> Tensor:
+        """Score [B, K] = (attention at the grasp centre / max attention) x (agreement among the K samples).
+
+        The first factor says the grasp lies in the region the prompt picked out; the second is a kernel
+        density over the K samples (the diffusion model's mode), so isolated outlier samples rank low.
+        """
+        B, K = x0.shape[0], x0.shape[1]
+        g = self.head.grid
+        amap = attn.reshape(B, 1, g, g)
+        amap = amap / amap.flatten(1).max(dim=1)[0].clamp(min=1e-12).reshape(B, 1, 1, 1)
+        grid = x0[:, :, :2].unsqueeze(1)  # [B, 1, K, 2] in [-1, 1]
+        a = F.grid_sample(amap, grid, mode="bilinear", align_corners=False).reshape(B, K)
+        d2 = torch.cdist(x0, x0).pow(2)
+        density = torch.exp(-d2 / (2 * self.score_sigma ** 2)).mean(-1)
+        return a.clamp(min=0.0) * density
+
+    def decode(self, x0: Tensor, scores: Tensor) -> Tensor:
+        """[K, 6] vectors + [K] scores -> [K, 6] model-pixel grasps (x, y, w, h, θ, score), best first."""
+        g = self.codec.decode(x0)
+        out = torch.cat([g, scores.unsqueeze(-1)], dim=-1)
+        order = torch.argsort(scores, descending=True)
+        return out[order]
+
+    @torch.jit.export
+    def infer_tokens(self, image: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
+                     ddpm: bool) -> Tuple[Tensor, Tensor]:
+        """uint8 [H, W, 3] + encoded prompt -> grasps [K, 6] in original pixels, attention [H, W]."""
+        H, W = int(image.shape[0]), int(image.shape[1])
+        img, scale, pad_x, pad_y = self.letterbox(image)
+        patches = self.encode_image(img)
+        x0, scores, attn = self.sample(patches, tokens, mask, seed, steps, samples, ddpm)
+        grasps = self.to_original(self.decode(x0[0], scores[0]), scale, pad_x, pad_y)
+        return grasps, self.attention_image(attn[0], H, W, scale, pad_x, pad_y)
+
+    @torch.jit.export
+    def infer(self, image: Tensor, prompt: str, seed: int, steps: int, samples: int,
+              ddpm: bool) -> Tuple[Tensor, Tensor]:
+        tokens, mask = self.encode_prompt(prompt)
+        return self.infer_tokens(image, tokens, mask, seed, steps, samples, ddpm)
+
+
+def build_encoders(cfg: LGDConfig, text_weights: Optional[str] = None):
+    """-> (vision, tokenizer, text_encoder, text_dim) for a config (pretrained weights from packages)."""
+    from lgdkit.model.vision import make_vision_encoder
+
+    vision = make_vision_encoder(cfg.vision, pretrained=cfg.vision_pretrained, weights_path=cfg.vision_weights,
+                                 freeze=cfg.vision_freeze, multi_scale=cfg.vision_multi_scale)
+    if cfg.text == "none":
+        return vision, NullTokenizer(), NullTextEncoder(1), 1
+    if cfg.text != "minilm":
+        from lgdkit.errors import ModelFileError
+
+        raise ModelFileError(f"unknown text encoder '{cfg.text}' in config (known: minilm, none).")
+    from lgdkit.model.text import TextEncoder
+
+    te = TextEncoder(weights=text_weights, max_len=cfg.text_max_len)
+    return vision, te.tokenizer, te.encoder, int(te.dim)
+
+
+class LGD(nn.Module):
+    """Language-driven grasp detection (the paper's method). See the module docstring."""
+
+    def __init__(self, cfg: LGDConfig, text_weights: Optional[str] = None):
+        super().__init__()
+        self.cfg = cfg
+        vision, tok, enc, text_dim = build_encoders(cfg, text_weights)
+        self.core = LGDCore(cfg, vision, tok, enc, text_dim)
+        self._prompt_cache: dict = {}
+
+    # -- which parameters are trained / saved --
+    def frozen_prefixes(self) -> List[str]:
+        """State-dict prefixes that come from pretrained packages and are not trained (not saved)."""
+        out = ["core.text_encoder."]
+        if self.cfg.vision_freeze == "all":
+            out.append("core.vision.")
+        return out
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        # Frozen encoders stay in eval mode (BatchNorm statistics, dropout) whatever the head does.
+        self.core.text_encoder.eval()
+        if self.cfg.vision_freeze == "all":
+            self.core.vision.eval()
+        return self
+
+    @property
+    def device(self) -> torch.device:
+        return self.core.head.img_pos.device
+
+    # -- encoders with caching (python side) --
+    @torch.no_grad()
+    def encode_prompts(self, prompts: List[str]) -> Tuple[Tensor, Tensor]:
+        """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once."""
+        missing = [p for p in dict.fromkeys(prompts) if p not in self._prompt_cache]
+        for p in missing:
+            tokens, _ = self.core.encode_prompt(p)
+            self._prompt_cache[p] = tokens[0].cpu()
+        seqs = [self._prompt_cache[p] for p in prompts]
+        L = max(s.shape[0] for s in seqs)
+        tokens = torch.zeros(len(seqs), L, seqs[0].shape[-1])
+        mask = torch.zeros(len(seqs), L, dtype=torch.bool)
+        for i, s in enumerate(seqs):
+            tokens[i, : s.shape[0]] = s
+            mask[i, : s.shape[0]] = True
+        return tokens.to(self.device), mask.to(self.device)
+
+    def image_features(self, images: Tensor) -> Tensor:
+        """uint8 [B, 3, S, S] -> [B, C, gh, gw]; no gradient through a frozen backbone."""
+        if self.cfg.vision_freeze == "all":
+            with torch.no_grad():
+                return self.core.encode_image(images)
+        return self.core.encode_image(images)
+
+    # -- the training contract --
+    def training_loss(self, batch: dict) -> Tuple[Tensor, dict]:
+        """batch: ``grasps`` float [B, G, 5] (model-input pixels), ``grasp_mask`` bool [B, G], and either
+        ``patches`` [B, C, gh, gw] (cached features) or ``image`` uint8 [B, 3, S, S], and either
+        ``text_tokens`` [B, L, Dt] + ``text_mask`` [B, L] or ``prompt`` list[str].
+
+        L = L_diffusion (MSE on x0) + λ·L_contrastive (the paper's hinge, at t = T or at the sampled t).
+        ``diffusion_repeats`` draws of (GT grasp, t, ε) per sample share one fusion pass.
+        """
+        cfg = self.cfg
+        dev = self.device
+        patches = batch["patches"].to(dev).float() if "patches" in batch else self.image_features(
+            batch["image"].to(dev))
+        if "text_tokens" in batch:
+            tokens, mask = batch["text_tokens"].to(dev).float(), batch["text_mask"].to(dev)
+        else:
+            tokens, mask = self.encode_prompts(list(batch["prompt"]))
+        attn, z_vl, x0_tilde = self.core.head.fuse(patches, tokens, mask)
+
+        gmask = batch["grasp_mask"].to(dev).bool()
+        grasps = batch["grasps"].to(dev).float()
+        valid = gmask.any(dim=1)
+        B, R = patches.shape[0], max(1, cfg.diffusion_repeats)
+        # one random ground-truth grasp per (sample, repeat): x0 ~ q(x0 | image, prompt)
+        probs = gmask.float() + (~valid).float().unsqueeze(1)  # rows without grasps: anything, masked below
+        idx = torch.multinomial(probs, R, replacement=True)  # [B, R]
+        g = torch.gather(grasps, 1, idx.unsqueeze(-1).expand(B, R, 5))  # [B, R, 5]
+        x0 = self.core.codec.encode(g).reshape(B * R, GRASP_DIM)
+        w = valid.float().repeat_interleave(R)  # [B*R]
+        t = torch.randint(1, cfg.T + 1, (B * R,), device=dev)
+        eps = torch.randn_like(x0)
+        x_t = self.core.diffusion.q_sample(x0, t, eps)
+        est = x0_tilde.repeat_interleave(R, dim=0)
+        z = z_vl.repeat_interleave(R, dim=0)
+        x0_hat = self.core.head.denoiser(x_t, t, est, z)
+        denom = w.sum().clamp(min=1.0)
+        l_diff = ((x0_hat - x0).pow(2).mean(-1) * w).sum() / denom
+        logs = {"l_diffusion": float(l_diff.detach())}
+        loss = l_diff
+        if cfg.use_x0_tilde and cfg.lambda_contrastive > 0:
+            if cfg.contrastive_t == "T":
+                t_c = torch.full_like(t, cfg.T)
+                x_c = self.core.diffusion.q_sample(x0, t_c, eps)
+            else:
+                t_c, x_c = t, x_t
+            l_con = (contrastive_loss(est, x_c, self.core.diffusion.ab(t_c)) * w).sum() / denom
+            loss = loss + cfg.lambda_contrastive * l_con
+            logs["l_contrastive"] = float(l_con.detach())
+        with torch.no_grad():
+            logs["x0_tilde_err"] = float((((est - x0) ** 2).mean(-1) * w).sum() / denom)
+        logs["loss"] = float(loss.detach())
+        return loss, logs
+
+    # -- the inference contract --
+    @torch.no_grad()
+    def predict(self, image, prompt: str, samples: Optional[int] = None, steps: Optional[int] = None,
+                seed: Optional[int] = 0, top_k: Optional[int] = None, sampler: Optional[str] = None,
+                prompt_cache: Optional[Tuple[Tensor, Tensor]] = None) -> Prediction:
+        """image: uint8 [H, W, 3] RGB (numpy or tensor), any size; prompt: the instruction.
+
+        Returns grasps [K, 6] (x, y, w, h, θ, score) in the original image's pixels, best first.
+        ``seed`` fixes the sampler noise (None: a random seed); ``prompt_cache`` from :meth:`encode_prompt`.
+        """
+        self.eval()
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        img = torch.as_tensor(np.ascontiguousarray(image)).to(self.device)
+        if prompt_cache is None:
+            prompt_cache = self.encode_prompt(prompt)
+        t1 = time.perf_counter()
+        if seed is None:
+            seed = int(torch.randint(0, 2**31 - 1, (1,)))
+        ddpm = (sampler or cfg.sampler) == "ddpm"
+        grasps, attn = self.core.infer_tokens(img, prompt_cache[0], prompt_cache[1], int(seed),
+                                              int(steps or cfg.steps), int(samples or cfg.samples), ddpm)
+        t2 = time.perf_counter()
+        g = grasps.cpu().numpy().astype(np.float32)
+        if top_k is not None:
+            g = g[:top_k]
+        return Prediction(g, attn.cpu().numpy().astype(np.float32),
+                          {"text": (t1 - t0) * 1e3, "image_and_sampling": (t2 - t1) * 1e3, "total": (t2 - t0) * 1e3})
+
+    @torch.no_grad()
+    def encode_prompt(self, prompt: str) -> Tuple[Tensor, Tensor]:
+        """A prompt's encoding, reusable across frames of a stream (``predict(..., prompt_cache=...)``)."""
+        tokens, mask = self.encode_prompts([prompt])
+        return tokens, mask
+
+    @torch.no_grad()
+    def predict_batch(self, images: Tensor, prompts: List[str], samples: int, steps: int, seed: int = 0,
+                      ddpm: bool = False, patches: Optional[Tensor] = None) -> Tuple[Tensor, Tensor, Tensor]:
+        """Evaluation path on model-input images uint8 [B, 3, S, S] (already letterboxed) ->
+        grasps [B, K, 6] in model-input pixels (sorted by score), scores [B, K], attention [B, N]."""
+        self.eval()
+        if patches is None:
+            patches = self.image_features(images.to(self.device))
+        tokens, mask = self.encode_prompts(prompts)
+        x0, scores, attn = self.core.sample(patches.float(), tokens, mask, seed, steps, samples, ddpm)
+        g = self.core.codec.decode(x0)
+        order = torch.argsort(scores, dim=1, descending=True)
+        g = torch.gather(g, 1, order.unsqueeze(-1).expand_as(g))
+        s = torch.gather(scores, 1, order)
+        return torch.cat([g, s.unsqueeze(-1)], -1), s, attn

@@ -1,0 +1,364 @@
+"""Reading images, depth maps, videos and cameras into lgdkit's conventions.
+
+Every reader returns what docs/architecture.md promises: colour images are ``uint8 [H, W, 3]`` RGB, depth
+maps are ``float32 [H, W]`` metres (0 or NaN = no reading). OpenCV decodes everything (it loads BGR; the
+conversion happens here, once). What this module accepts and how it converts it:
+
+- PNG, JPEG, BMP, TIFF, PPM/PGM, WebP: whatever OpenCV can decode. JPEG EXIF orientation is applied.
+- grey (one channel) is replicated to three channels.
+- RGBA / grey+alpha: the alpha channel is composited onto a **white** background (a transparent product photo
+  then looks as it would on a web page, not black); fully opaque images are unchanged.
+- 16-bit images are scaled linearly to 8-bit (``value / 257``, so 65535 -> 255); float images are taken as
+  [0, 1] when their maximum is <= 1, else as [0, 255], and clipped.
+- any size, as long as both sides are at least ``MIN_SIDE_PX`` pixels (the model letterboxes it).
+
+Errors a user can cause (missing, empty, unreadable or too small files; a camera that does not open) raise
+:class:`lgdkit.errors.InputError` or :class:`lgdkit.errors.BackendError` with one sentence.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lgdkit.errors import BackendError, InputError
+
+log = logging.getLogger(__name__)
+
+# Smallest side an image may have: a 1x1 (or 1xN) image carries no object to grasp.
+MIN_SIDE_PX = 2
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".pnm", ".webp")
+VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
+# Codecs that OpenCV's bundled FFmpeg writes on these machines (H.264 / avc1 is not available).
+VIDEO_CODECS = {".mp4": "mp4v", ".avi": "MJPG"}
+# Depth stored as integers (16-bit PNG/TIFF, integer .npy) is in millimetres.
+DEPTH_INT_SCALE_M = 1e-3
+
+
+def _read_bytes(path: str | os.PathLike, what: str) -> tuple[Path, np.ndarray]:
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{what} file not found: {p}")
+    if p.is_dir():
+        raise InputError(f"{what} path is a folder, not a file: {p}")
+    try:
+        data = np.fromfile(p, dtype=np.uint8)
+    except OSError as err:
+        raise InputError(f"cannot read {what} file {p}: {err.strerror or err}") from None
+    if data.size == 0:
+        raise InputError(f"{what} file is empty (0 bytes): {p}")
+    return p, data
+
+
+def to_rgb8(img: np.ndarray, name: str = "image") -> np.ndarray:
+    """Convert a decoded OpenCV array (BGR/BGRA/grey, 8/16-bit or float) to ``uint8 [H, W, 3]`` RGB."""
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (2, 3, 4)):
+        raise InputError(f"{name} has an unsupported layout {img.shape} (expected grey, RGB or RGBA).")
+    if img.dtype == np.uint8:
+        f = None
+    elif img.dtype == np.uint16:
+        f = img.astype(np.float32) / 257.0
+    elif np.issubdtype(img.dtype, np.floating):
+        f = np.nan_to_num(img.astype(np.float32))
+        if f.max(initial=0.0) <= 1.0:
+            f = f * 255.0
+    elif np.issubdtype(img.dtype, np.integer):
+        f = img.astype(np.float32)
+    else:
+        raise InputError(f"{name} has an unsupported pixel type {img.dtype}.")
+    if f is not None:
+        img = np.clip(np.rint(f), 0, 255).astype(np.uint8)
+    if img.ndim == 2:
+        return np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2))
+    if img.shape[2] == 2:  # grey + alpha
+        img = np.dstack([img[:, :, 0]] * 3 + [img[:, :, 1]])
+    if img.shape[2] == 4:
+        alpha = img[:, :, 3:4].astype(np.float32) / 255.0
+        bgr = img[:, :, :3].astype(np.float32) * alpha + 255.0 * (1.0 - alpha)
+        img = np.clip(np.rint(bgr), 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(img[:, :, ::-1])
+
+
+def _check_size(img: np.ndarray, name: str) -> None:
+    h, w = img.shape[:2]
+    if h < MIN_SIDE_PX or w < MIN_SIDE_PX:
+        raise InputError(f"image {name} is {w}x{h} pixels; both sides must be at least {MIN_SIDE_PX}.")
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as ``uint8 [H, W, 3]`` RGB (see the module docstring for the conversions).
+
+    Raises InputError for a missing, empty, non-image or too-small file.
+    """
+    p, data = _read_bytes(path, "image")
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise InputError(f"{p} is not an image OpenCV can decode (PNG, JPEG, BMP, TIFF, PPM, WebP).")
+    if data[:2].tobytes() == b"\xff\xd8" and img.dtype == np.uint8 and img.ndim == 3:
+        # IMREAD_UNCHANGED ignores EXIF orientation; IMREAD_COLOR applies it (phone photos).
+        oriented = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        if oriented is not None:
+            img = oriented
+    _check_size(img, str(p))
+    return to_rgb8(img, str(p))
+
+
+def read_depth(path: str | os.PathLike) -> np.ndarray:
+    """Read a depth map as ``float32 [H, W]`` metres; 0 or NaN means no reading.
+
+    ``.npy``: float arrays are metres, integer arrays millimetres (loaded without pickle). 16-bit PNG/TIFF:
+    millimetres. 32-bit float TIFF: metres.
+    """
+    p, data = _read_bytes(path, "depth")
+    if p.suffix.lower() == ".npy":
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except (ValueError, OSError) as err:
+            raise InputError(f"{p} is not a plain .npy array: {err}") from None
+    else:
+        arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        if arr is None:
+            raise InputError(f"{p} is not a depth image OpenCV can decode (16-bit PNG/TIFF in mm, or .npy).")
+        if arr.dtype == np.uint8:
+            raise InputError(f"{p} is an 8-bit image; depth must be 16-bit PNG/TIFF (mm), float TIFF or "
+                             ".npy (m).")
+    arr = np.squeeze(arr)
+    if arr.ndim != 2:
+        raise InputError(f"depth map {p} has shape {arr.shape}; expected one channel [H, W].")
+    if np.issubdtype(arr.dtype, np.integer):
+        depth = arr.astype(np.float32) * DEPTH_INT_SCALE_M
+    elif np.issubdtype(arr.dtype, np.floating):
+        depth = arr.astype(np.float32)
+    else:
+        raise InputError(f"depth map {p} has an unsupported type {arr.dtype}.")
+    _check_size(depth, str(p))
+    return depth
+
+
+class VideoReader:
+    """Frames of a video file as ``uint8 [H, W, 3]`` RGB. Iterate it; use as a context manager."""
+
+    def __init__(self, path: str | os.PathLike):
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"video file not found: {p}")
+        if p.stat().st_size == 0:
+            raise InputError(f"video file is empty (0 bytes): {p}")
+        self.path = p
+        self._cap = cv2.VideoCapture(str(p))
+        if not self._cap.isOpened():
+            raise InputError(f"{p} is not a video OpenCV can decode.")
+        fps = self._cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                     int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+
+    def read(self) -> np.ndarray | None:
+        """The next frame, or None at the end."""
+        ok, frame = self._cap.read()
+        return to_rgb8(frame, str(self.path)) if ok and frame is not None else None
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    def close(self) -> None:
+        self._cap.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class VideoWriter:
+    """Write ``uint8 [H, W, 3]`` RGB frames to ``.mp4`` (mp4v) or ``.avi`` (MJPG).
+
+    The frame size is fixed by the first frame unless ``size=(width, height)`` is given; later frames of
+    another size are resized to it.
+    """
+
+    def __init__(self, path: str | os.PathLike, fps: float, size: tuple[int, int] | None = None):
+        self.path = Path(path)
+        ext = self.path.suffix.lower()
+        if ext not in VIDEO_CODECS:
+            raise InputError(f"cannot write video {self.path}: use .mp4 (mp4v) or .avi (MJPG); H.264 is not "
+                             "available in this OpenCV build.")
+        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self.size = size
+        self.frames_written = 0
+        self._writer = None
+
+    def _open(self, size: tuple[int, int]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fourcc = cv2.VideoWriter_fourcc(*VIDEO_CODECS[self.path.suffix.lower()])
+        self._writer = cv2.VideoWriter(str(self.path), fourcc, self.fps, size)
+        if not self._writer.isOpened():
+            raise InputError(f"cannot open {self.path} for writing video.")
+        self.size = size
+
+    def write(self, frame_rgb: np.ndarray) -> None:
+        if self._writer is None:
+            self._open(self.size or (frame_rgb.shape[1], frame_rgb.shape[0]))
+        if (frame_rgb.shape[1], frame_rgb.shape[0]) != self.size:
+            frame_rgb = cv2.resize(frame_rgb, self.size, interpolation=cv2.INTER_AREA)
+        self._writer.write(np.ascontiguousarray(frame_rgb[:, :, ::-1]))
+        self.frames_written += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@contextmanager
+def _quiet_opencv():
+    # OpenCV logs its own multi-line warnings when a camera index does not open; the typed error says it once.
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
+def _open_capture(index: int) -> cv2.VideoCapture:
+    """The OpenCV capture for a camera index (a seam for tests, which replay a video file instead)."""
+    return cv2.VideoCapture(index)
+
+
+class Camera:
+    """An OpenCV camera: iterate it for ``uint8 [H, W, 3]`` RGB frames; use as a context manager."""
+
+    def __init__(self, index: int, width: int | None = None, height: int | None = None):
+        self.index = int(index)
+        with _quiet_opencv():
+            self._cap = _open_capture(self.index)
+            opened = self._cap is not None and self._cap.isOpened()
+        if not opened:
+            raise BackendError(f"camera {self.index} does not open (no such device, or it is in use).")
+        if width:
+            self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
+        if height:
+            self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+        fps = self._cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(fps) if fps and fps > 0 else 30.0
+
+    def read(self) -> np.ndarray | None:
+        """The next frame, or None when the camera stops delivering."""
+        ok, frame = self._cap.read()
+        return to_rgb8(frame, f"camera {self.index}") if ok and frame is not None else None
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    def close(self) -> None:
+        self._cap.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def open_camera(index: int, width: int | None = None, height: int | None = None) -> Camera:
+    """Open camera ``index``; raises BackendError with one sentence when it does not open."""
+    return Camera(index, width, height)
+
+
+def list_images(folder: str | os.PathLike) -> list[Path]:
+    """Image files directly inside ``folder`` (by extension), sorted by name."""
+    return sorted(p for p in Path(folder).iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS)
+
+
+class Source:
+    """An image file, a folder of images, a video file or a camera; iterate for ``(name, frame_rgb)``.
+
+    ``kind`` is "image", "folder", "video" or "camera"; ``is_stream`` is True for video and camera (frames
+    of one scene in time order); ``fps`` is the stream's nominal rate (None for images).
+    """
+
+    def __init__(self, source: str | os.PathLike | None = None, camera: int | None = None):
+        self.fps: float | None = None
+        self._files: list[Path] = []
+        self._stream = None
+        if camera is not None:
+            self.kind, self.name = "camera", f"camera:{int(camera)}"
+            self._stream = open_camera(int(camera))
+            self.fps = self._stream.fps
+            return
+        if source is None or str(source) == "":
+            raise InputError("no SOURCE given: pass an image file, a folder, a video file or --camera INDEX.")
+        p = Path(source)
+        self.name = str(source)
+        if not p.exists():
+            raise InputError(f"source not found: {p}")
+        if p.is_dir():
+            self.kind = "folder"
+            self._files = list_images(p)
+            if not self._files:
+                raise InputError(f"folder {p} holds no images ({', '.join(IMAGE_EXTENSIONS)}).")
+        elif p.suffix.lower() in VIDEO_EXTENSIONS:
+            self.kind = "video"
+            self._stream = VideoReader(p)
+            self.fps = self._stream.fps
+        else:
+            self.kind = "image"
+            self._files = [p]
+
+    @property
+    def is_stream(self) -> bool:
+        return self.kind in ("video", "camera")
+
+    def __iter__(self) -> Iterator[tuple[str, np.ndarray]]:
+        if self._stream is None:
+            for f in self._files:
+                yield str(f), read_image(f)
+            return
+        for i, frame in enumerate(self._stream):
+            yield f"{self.name}#{i}", frame
+
+    def close(self) -> None:
+        if self._stream is not None:
+            self._stream.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def iter_source(source: str | os.PathLike | None = None, camera: int | None = None
+                ) -> Iterator[tuple[str, np.ndarray]]:
+    """Yield ``(name, frame_rgb)`` over an image file, a folder of images, a video file or a camera.
+
+    Names are the file path for images, ``"<path>#<frame index>"`` for video frames and
+    ``"camera:<index>#<frame index>"`` for camera frames.
+    The source is opened (and checked) at once, before the first frame is asked for.
+    """
+    src = Source(source, camera)
+
+    def frames():
+        with src:
+            yield from src
+
+    return frames()

@@ -185,7 +185,8 @@ class VideoWriter:
     """Write ``uint8 [H, W, 3]`` RGB frames to ``.mp4`` (mp4v) or ``.avi`` (MJPG).
 
     The frame size is fixed by the first frame unless ``size=(width, height)`` is given; later frames of
-    another size are resized to it.
+    another size are resized to it. The codecs need even sides: an odd-sized frame gets one edge row/column
+    replicated at the bottom/right (``size`` is the written size), so no pixel is lost.
     """
 
     def __init__(self, path: str | os.PathLike, fps: float, size: tuple[int, int] | None = None):
@@ -195,23 +196,28 @@ class VideoWriter:
             raise InputError(f"cannot write video {self.path}: use .mp4 (mp4v) or .avi (MJPG); H.264 is not "
                              "available in this OpenCV build.")
         self.fps = float(fps) if fps and fps > 0 else 30.0
-        self.size = size
+        self._frame_size = size
+        self.size: tuple[int, int] | None = None
         self.frames_written = 0
         self._writer = None
 
-    def _open(self, size: tuple[int, int]) -> None:
+    def _open(self, frame_size: tuple[int, int]) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._frame_size = frame_size
+        self.size = (frame_size[0] + frame_size[0] % 2, frame_size[1] + frame_size[1] % 2)
         fourcc = cv2.VideoWriter_fourcc(*VIDEO_CODECS[self.path.suffix.lower()])
-        self._writer = cv2.VideoWriter(str(self.path), fourcc, self.fps, size)
+        self._writer = cv2.VideoWriter(str(self.path), fourcc, self.fps, self.size)
         if not self._writer.isOpened():
             raise InputError(f"cannot open {self.path} for writing video.")
-        self.size = size
 
     def write(self, frame_rgb: np.ndarray) -> None:
         if self._writer is None:
-            self._open(self.size or (frame_rgb.shape[1], frame_rgb.shape[0]))
-        if (frame_rgb.shape[1], frame_rgb.shape[0]) != self.size:
-            frame_rgb = cv2.resize(frame_rgb, self.size, interpolation=cv2.INTER_AREA)
+            self._open(self._frame_size or (frame_rgb.shape[1], frame_rgb.shape[0]))
+        if (frame_rgb.shape[1], frame_rgb.shape[0]) != self._frame_size:
+            frame_rgb = cv2.resize(frame_rgb, self._frame_size, interpolation=cv2.INTER_AREA)
+        if self.size != self._frame_size:
+            pad_x, pad_y = self.size[0] - self._frame_size[0], self.size[1] - self._frame_size[1]
+            frame_rgb = cv2.copyMakeBorder(frame_rgb, 0, pad_y, 0, pad_x, cv2.BORDER_REPLICATE)
         self._writer.write(np.ascontiguousarray(frame_rgb[:, :, ::-1]))
         self.frames_written += 1
 

@@ -1,0 +1,187 @@
+import cv2
+import numpy as np
+import pytest
+
+from lgdkit import imageio
+from lgdkit.errors import BackendError, InputError
+from lgdkit.imageio import (
+    Source,
+    VideoReader,
+    VideoWriter,
+    iter_source,
+    open_camera,
+    read_depth,
+    read_image,
+)
+
+
+def rgb_pattern(h=37, w=53):
+    """An image whose channels differ, so a BGR/RGB swap or a flip shows."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    return np.dstack([xx * 4 % 256, yy * 6 % 256, np.full((h, w), 200)]).astype(np.uint8)
+
+
+@pytest.mark.parametrize("ext", [".png", ".bmp", ".tiff", ".ppm"])
+def test_lossless_formats_roundtrip_rgb(tmp_path, ext):
+    img = rgb_pattern()
+    path = tmp_path / f"a{ext}"
+    assert cv2.imwrite(str(path), img[:, :, ::-1])
+    out = read_image(path)
+    assert out.dtype == np.uint8 and out.shape == (37, 53, 3)
+    np.testing.assert_array_equal(out, img)
+
+
+def test_jpeg_is_rgb(tmp_path):
+    img = np.zeros((40, 60, 3), np.uint8)
+    img[..., 0] = 220  # red
+    cv2.imwrite(str(tmp_path / "r.jpg"), img[:, :, ::-1])
+    out = read_image(tmp_path / "r.jpg")
+    assert out.shape == (40, 60, 3)
+    assert out[..., 0].mean() > 200 and out[..., 2].mean() < 20
+
+
+def test_grey_becomes_three_equal_channels(tmp_path):
+    grey = (np.arange(30 * 20) % 256).astype(np.uint8).reshape(30, 20)
+    cv2.imwrite(str(tmp_path / "g.png"), grey)
+    cv2.imwrite(str(tmp_path / "g.pgm"), grey)
+    for name in ("g.png", "g.pgm"):
+        out = read_image(tmp_path / name)
+        assert out.shape == (30, 20, 3)
+        for c in range(3):
+            np.testing.assert_array_equal(out[..., c], grey)
+
+
+def test_rgba_is_composited_on_white(tmp_path):
+    bgra = np.zeros((10, 12, 4), np.uint8)
+    bgra[..., 2] = 255  # red in BGR order
+    bgra[:, :6, 3] = 255  # left half opaque
+    bgra[:, 6:, 3] = 0  # right half transparent
+    bgra[0, 0, 3] = 128
+    cv2.imwrite(str(tmp_path / "a.png"), bgra)
+    out = read_image(tmp_path / "a.png")
+    np.testing.assert_array_equal(out[1, 1], [255, 0, 0])
+    np.testing.assert_array_equal(out[1, 10], [255, 255, 255])
+    assert abs(int(out[0, 0, 1]) - 127) <= 1  # half-way to white
+
+
+def test_16bit_is_scaled_to_8bit(tmp_path):
+    img16 = np.zeros((8, 9, 3), np.uint16)
+    img16[..., 0] = 65535
+    img16[..., 1] = 257 * 100
+    cv2.imwrite(str(tmp_path / "d.png"), img16)
+    cv2.imwrite(str(tmp_path / "d.tiff"), img16[..., 0])
+    out = read_image(tmp_path / "d.png")
+    assert out.dtype == np.uint8
+    np.testing.assert_array_equal(out[0, 0], [0, 100, 255])  # BGR file -> RGB
+    assert (read_image(tmp_path / "d.tiff") == 255).all()
+
+
+def test_large_and_odd_sizes(tmp_path):
+    for h, w in [(2, 2), (3, 1999), (1200, 1601)]:
+        cv2.imwrite(str(tmp_path / "s.png"), np.full((h, w, 3), 9, np.uint8))
+        assert read_image(tmp_path / "s.png").shape == (h, w, 3)
+
+
+def test_bad_files_are_clear_input_errors(tmp_path):
+    (tmp_path / "empty.png").write_bytes(b"")
+    (tmp_path / "notes.png").write_text("this is not an image\n")
+    cv2.imwrite(str(tmp_path / "one.png"), np.zeros((1, 1, 3), np.uint8))
+    cases = {
+        tmp_path / "missing.png": "not found",
+        tmp_path / "empty.png": "empty",
+        tmp_path / "notes.png": "not an image",
+        tmp_path / "one.png": "1x1",
+        tmp_path: "folder",
+    }
+    for path, words in cases.items():
+        with pytest.raises(InputError, match=words) as exc:
+            read_image(path)
+        assert "\n" not in str(exc.value)
+
+
+def test_read_depth(tmp_path):
+    mm = np.array([[0, 500], [1000, 2345]], np.uint16)
+    cv2.imwrite(str(tmp_path / "d.png"), mm)
+    np.testing.assert_allclose(read_depth(tmp_path / "d.png"), [[0, 0.5], [1.0, 2.345]], rtol=1e-6)
+    metres = np.array([[0.25, np.nan], [1.5, 0.0]], np.float32)
+    np.save(tmp_path / "d.npy", metres)
+    d = read_depth(tmp_path / "d.npy")
+    assert d.dtype == np.float32 and d.shape == (2, 2)
+    np.testing.assert_array_equal(d, metres)
+    cv2.imwrite(str(tmp_path / "d8.png"), np.zeros((4, 4), np.uint8))
+    with pytest.raises(InputError, match="8-bit"):
+        read_depth(tmp_path / "d8.png")
+    np.save(tmp_path / "obj.npy", np.array([{"a": 1}], dtype=object))
+    with pytest.raises(InputError, match="npy"):
+        read_depth(tmp_path / "obj.npy")
+    with pytest.raises(InputError, match="not found"):
+        read_depth(tmp_path / "none.npy")
+
+
+@pytest.mark.parametrize("ext", [".mp4", ".avi"])
+def test_video_roundtrip(tmp_path, ext):
+    path = tmp_path / f"v{ext}"
+    frames = []
+    with VideoWriter(path, fps=12) as vw:
+        for i in range(6):
+            f = np.zeros((48, 64, 3), np.uint8)
+            f[:, i * 8:(i + 1) * 8, 0] = 255  # a red bar moving right
+            frames.append(f)
+            vw.write(f)
+    assert vw.frames_written == 6
+    with VideoReader(path) as vr:
+        got = list(vr)
+        assert vr.fps == pytest.approx(12) and vr.size == (64, 48)
+    assert len(got) == 6
+    for i, f in enumerate(got):
+        col = f[:, :, 0].mean(axis=0)
+        assert abs(int(np.argmax(col)) // 8 - i) == 0
+        assert f[..., 0].max() > 200 and f[..., 2].max() < 80  # red stays red (RGB order)
+
+
+def test_video_writer_rejects_h264_extension(tmp_path):
+    with pytest.raises(InputError, match="mp4"):
+        VideoWriter(tmp_path / "v.mkv", fps=10)
+
+
+def test_camera_that_does_not_open():
+    with pytest.raises(BackendError, match="camera 97 does not open"):
+        open_camera(97)
+
+
+def test_iter_source_kinds(tmp_path, monkeypatch):
+    img = rgb_pattern()
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "b.png"), img[:, :, ::-1])
+    cv2.imwrite(str(folder / "a.jpg"), img[:, :, ::-1])
+    (folder / "readme.txt").write_text("skip me")
+    names = [n for n, _ in iter_source(folder)]
+    assert [n.split("/")[-1] for n in names] == ["a.jpg", "b.png"]
+    (name, frame), = list(iter_source(folder / "b.png"))
+    assert name.endswith("b.png")
+    np.testing.assert_array_equal(frame, img)
+
+    video = tmp_path / "v.avi"
+    with VideoWriter(video, fps=10) as vw:
+        for _ in range(3):
+            vw.write(img)
+    src = Source(video)
+    assert src.kind == "video" and src.is_stream and src.fps == pytest.approx(10)
+    assert [n for n, _ in src] == [f"{video}#0", f"{video}#1", f"{video}#2"]
+
+    # A camera is any capture OpenCV opens; replay the video through the camera path.
+    monkeypatch.setattr(imageio, "_open_capture", lambda index: cv2.VideoCapture(str(video)))
+    frames = list(iter_source(camera=0))
+    # The codec wants even sides: the odd 53x37 frames were padded by one replicated column and row.
+    assert vw.size == (54, 38)
+    assert len(frames) == 3 and frames[0][0] == "camera:0#0" and frames[0][1].shape == (38, 54, 3)
+
+    with pytest.raises(InputError, match="not found"):
+        iter_source(tmp_path / "nope.png")  # checked at once, not at the first frame
+    empty = tmp_path / "empty_dir"
+    empty.mkdir()
+    with pytest.raises(InputError, match="holds no images"):
+        iter_source(empty)
+    with pytest.raises(InputError, match="no SOURCE"):
+        iter_source(None)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.sample import Sample, Target
+from lgdkit.data.sample import Sample, SampleReader, Target
 from lgdkit.errors import DataFormatError, InputError
 
 log = logging.getLogger(__name__)
@@ -490,7 +490,7 @@ def _check_against_scene(m: dict, objects: dict) -> str | None:
 
 
 # --------------------------------------------------------------------------------------------- reader
-class NativeDataset:
+class NativeDataset(SampleReader):
     """Reads a native dataset directory. ``ds[i]`` is a ``Sample``; ``ds.scenes`` maps scene_id -> record.
 
     Opening parses both index files and stops at the first malformed line (DataFormatError with the file
@@ -547,10 +547,11 @@ class NativeDataset:
     def __len__(self) -> int:
         return len(self._records)
 
+    def sample_id(self, i: int) -> str:
+        return self._records[self._check_index(i)]["id"]
+
     def __getitem__(self, i: int) -> Sample:
-        if not -len(self) <= i < len(self):
-            raise IndexError(i)
-        rec = self._records[i]
+        rec = self._records[self._check_index(i)]
         t = rec["target"]
         scene = self.scenes[rec["scene_id"]]
         known = {"id", "image", "depth", "prompt", "target", "split", "grasps", "scene_id", "template"}

@@ -49,3 +49,45 @@ class Sample:
 
     def __post_init__(self) -> None:
         self.grasps = np.asarray(self.grasps, dtype=np.float32).reshape(-1, 5)
+
+
+class SampleReader:
+    """What every dataset reader offers: ``len(reader)``, ``reader[i] -> Sample``, ``reader.root``,
+    ``reader.format_name``; ``index_of(id)`` and ``target_mask(sample)`` (None where the format has no masks).
+
+    Subclasses set ``root`` and ``format_name`` and implement ``__len__``, ``__getitem__`` and ``sample_id``.
+    """
+
+    format_name = ""
+    root: Path
+
+    def __len__(self) -> int:
+        raise NotImplementedError
+
+    def __getitem__(self, i: int) -> Sample:
+        raise NotImplementedError
+
+    def sample_id(self, i: int) -> str:
+        """The id of sample ``i`` without loading its labels."""
+        raise NotImplementedError
+
+    def index_of(self, sample_id: str) -> int:
+        """Index of the sample with this id (InputError when there is none)."""
+        from lgdkit.errors import InputError
+
+        if not hasattr(self, "_index_by_id"):
+            self._index_by_id = {self.sample_id(i): i for i in range(len(self))}
+        try:
+            return self._index_by_id[sample_id]
+        except KeyError:
+            raise InputError(f"no sample with id {sample_id!r} in {self.root}.") from None
+
+    def target_mask(self, sample: Sample) -> np.ndarray | None:
+        """bool [H, W] mask of the prompt's target in the sample's image, or None when unknown."""
+        return None
+
+    def _check_index(self, i: int) -> int:
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"sample index {i} out of range for a dataset of {n}")
+        return i % n

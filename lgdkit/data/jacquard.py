@@ -1,0 +1,81 @@
+"""Reader for the Jacquard dataset.
+
+Layout: ``<root>/.../<name>_grasps.txt`` with lines ``x;y;theta_deg;w;h`` (1024 x 1024 pixels, theta clockwise
+on screen, see ``geometry.from_jacquard``), beside ``<name>_RGB.png``, ``<name>_perfect_depth.tiff`` and
+``<name>_mask.png`` (optional). No language: prompt "" and split "base"; the object mask is the target mask.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lgdkit.data.sample import Sample, SampleReader, Target
+from lgdkit.errors import DataFormatError, InputError
+
+GRASP_GLOBS = ("*_grasps.txt", "*/*_grasps.txt", "*/*/*_grasps.txt")
+SUFFIX = "_grasps.txt"
+
+
+def read_jacquard_grasps(path: Path) -> np.ndarray:
+    """Grasps float32 [N, 5] from a Jacquard ``*_grasps.txt``."""
+    from lgdkit.geometry import from_jacquard, valid_grasps
+
+    rows = []
+    for lineno, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            vals = [float(v) for v in line.strip().split(";")]
+            if len(vals) != 5:
+                raise ValueError
+        except ValueError:
+            raise DataFormatError(f"{path.name} line {lineno}: expected 'x;y;theta;w;h', "
+                                  f"got {line.strip()[:40]!r}.") from None
+        rows.append(vals)
+    g = from_jacquard(np.asarray(rows, dtype=np.float64).reshape(-1, 5))
+    return g[valid_grasps(g)]
+
+
+class JacquardDataset(SampleReader):
+    """One sample per ``*_grasps.txt``; id = the file name without ``_grasps.txt``."""
+
+    format_name = "jacquard"
+
+    def __init__(self, root):
+        self.root = Path(root).absolute()
+        if not self.root.is_dir():
+            raise InputError(f"dataset directory {self.root} does not exist.")
+        self._files = sorted({p for g in GRASP_GLOBS for p in self.root.glob(g)})
+        if not self._files:
+            raise DataFormatError(f"{self.root} holds no Jacquard grasp files (*_grasps.txt).")
+
+    def __len__(self) -> int:
+        return len(self._files)
+
+    def sample_id(self, i: int) -> str:
+        return self._files[self._check_index(i)].name[: -len(SUFFIX)]
+
+    def __getitem__(self, i: int) -> Sample:
+        path = self._files[self._check_index(i)]
+        stem = path.name[: -len(SUFFIX)]
+        image = path.with_name(stem + "_RGB.png")
+        depth = path.with_name(stem + "_perfect_depth.tiff")
+        mask = path.with_name(stem + "_mask.png")
+        if not image.is_file():
+            raise DataFormatError(f"{image} is missing (the image of {path.name}).")
+        return Sample(id=stem, image=image, prompt="", target=Target(object_id=-1, category=""), split="base",
+                      grasps=read_jacquard_grasps(path), depth=depth if depth.is_file() else None,
+                      scene_id=stem, extra={"mask": mask} if mask.is_file() else {})
+
+    def target_mask(self, sample: Sample) -> np.ndarray | None:
+        import cv2
+
+        path = sample.extra.get("mask")
+        if path is None:
+            return None
+        m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if m is None:
+            raise DataFormatError(f"{path} is not a readable mask image.")
+        return m > 127

@@ -31,7 +31,7 @@ def trainable_state(model) -> dict:
 
 
 def write_model_dir(model, out_dir, dtype: torch.dtype | None = None, extra: dict | None = None,
-                    state: dict | None = None) -> Path:
+                    state: dict | None = None, extra_writer=None) -> Path:
     """Write ``config.json`` + ``model.safetensors`` into ``out_dir`` atomically (temp dir + rename)."""
     from safetensors.torch import save_file
 
@@ -48,6 +48,8 @@ def write_model_dir(model, out_dir, dtype: torch.dtype | None = None, extra: dic
                 "config": model.cfg.to_dict()}
         meta.update(extra or {})
         (tmp / "config.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+        if extra_writer is not None:
+            extra_writer(tmp)  # more files that must land atomically with the weights
         replace_dir(tmp, out_dir)
     finally:
         if tmp.exists():

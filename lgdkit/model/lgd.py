@@ -269,7 +269,7 @@ class LGDCore(nn.Module):
     def encode_prompt(self, prompt: str) -> Tuple[Tensor, Tensor]:
         """One prompt -> token states [1, L, Dt], mask [1, L]."""
         ids = self.tokenizer(prompt).unsqueeze(0)
-        mask = torch.ones_like(ids)
+        mask = torch.ones_like(ids, dtype=torch.bool)
         tokens, _ = self.text_encoder(ids, mask)
         return tokens, mask
 
@@ -360,8 +360,8 @@ def build_encoders(cfg: LGDConfig, text_weights: Optional[str] = None):
         raise ModelFileError(f"unknown text encoder '{cfg.text}' in config (known: minilm, none).")
     from lgdkit.model.text import TextEncoder
 
-    te = TextEncoder(weights=text_weights, max_len=cfg.text_max_len)
-    return vision, te.tokenizer, te.encoder, int(te.dim)
+    te = TextEncoder.from_pretrained(text_weights, max_len=cfg.text_max_len, freeze=True)
+    return vision, te.tokenizer, te.encoder, int(te.hidden_size)
 
 
 class LGD(nn.Module):
@@ -417,6 +417,10 @@ class LGD(nn.Module):
             with torch.no_grad():
                 return self.core.encode_image(images)
         return self.core.encode_image(images)
+
+    def forward(self, batch: dict) -> Tuple[Tensor, dict]:
+        """= ``training_loss`` (so that DistributedDataParallel can wrap the model)."""
+        return self.training_loss(batch)
 
     # -- the training contract --
     def training_loss(self, batch: dict) -> Tuple[Tensor, dict]:

@@ -1,0 +1,110 @@
+"""The paper's metric: a top-1 grasp succeeds if IoU > 0.25 with some ground-truth rectangle of the prompt's
+target and |Δθ| < 30° (mod π). Reported on base ("seen") and new ("unseen") categories and their harmonic
+mean H, plus two figures the paper does not report: the wrong-object rate (the top-1 centre lies on another
+object than the target, read from the scene segmentation: a language-grounding failure) and the success on
+held-out prompt templates (language generalisation). ``evaluate`` is ``lgdkit eval``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import torch
+
+from lgdkit.geometry import grasp_success
+
+log = logging.getLogger(__name__)
+
+
+def harmonic(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None:
+        return None
+    return 0.0 if a + b == 0 else 2 * a * b / (a + b)
+
+
+def _rate(x: list) -> float | None:
+    return float(np.mean(x)) if x else None
+
+
+def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, seed: int = 0,
+                     batch_size: int = 64) -> np.ndarray:
+    """Top-1 grasps [N, 6] (model-input pixels) for every prepared sample."""
+    out = np.zeros((len(prep), 6), dtype=np.float32)
+    for start in range(0, len(prep), batch_size):
+        idx = np.arange(start, min(len(prep), start + batch_size))
+        b = prep.batch(idx)
+        prompts_tokens, mask = b["text_tokens"].to(model.device), b["text_mask"].to(model.device)
+        with torch.no_grad():
+            patches = b["patches"].to(model.device) if "patches" in b else model.image_features(b["image"])
+            x0, scores, _ = model.core.sample(patches, prompts_tokens, mask, seed + start, steps, samples, ddpm)
+            g = model.core.codec.decode(x0)
+            best = scores.argmax(dim=1)
+            top = g[torch.arange(len(idx)), best]
+            out[idx, :5] = top.cpu().numpy()
+            out[idx, 5] = scores[torch.arange(len(idx)), best].cpu().numpy()
+    return out
+
+
+def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
+                   batch_size: int = 64) -> dict:
+    """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``."""
+    model.eval()
+    t0 = time.perf_counter()
+    top1 = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size)
+    elapsed = time.perf_counter() - t0
+    heldout = set(getattr(reader, "heldout_templates", None) or [])
+    scenes = getattr(reader, "scenes", None)
+    seg_cache: dict = {}
+    res: dict = {"base": [], "new": [], "heldout": [], "wrong": []}
+    for i in range(len(prep)):
+        s = reader[i]
+        ok = grasp_success(top1[i, :5], prep.gt_all[i])
+        res["base" if s.split == "base" else "new"].append(ok)
+        if s.template is not None and s.template in heldout:
+            res["heldout"].append(ok)
+        if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
+            from lgdkit.data.native import decode_seg, read_seg
+
+            if s.scene_id not in seg_cache:
+                seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
+            obj = seg_cache[s.scene_id]
+            scale, px, py = prep.letterbox[prep.image_index[i]]
+            x = int(np.clip((top1[i, 0] - px) / scale, 0, obj.shape[1] - 1))
+            y = int(np.clip((top1[i, 1] - py) / scale, 0, obj.shape[0] - 1))
+            hit = int(obj[y, x])
+            res["wrong"].append(hit >= 0 and hit != s.target.object_id)
+    seen, unseen = _rate(res["base"]), _rate(res["new"])
+    all_ok = res["base"] + res["new"]
+    return {"seen": seen, "unseen": unseen, "H": harmonic(seen, unseen), "success": _rate(all_ok) or 0.0,
+            "n_seen": len(res["base"]), "n_unseen": len(res["new"]),
+            "wrong_object_rate": _rate(res["wrong"]), "heldout_templates": _rate(res["heldout"]),
+            "n_heldout_templates": len(res["heldout"]), "steps": steps if sampler == "ddim" else model.cfg.T,
+            "samples": samples, "sampler": sampler, "ms_per_query": round(1e3 * elapsed / max(1, len(prep)), 2)}
+
+
+def evaluate(model="default", data: str = "", steps: int | None = None, samples: int | None = None,
+             sampler: str = "ddim", seed: int = 0, format: str | None = None, limit: int | None = None,
+             empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
+             show_progress: bool = True) -> dict:
+    """Evaluate ``model`` (a loaded LGD, 'default' or a checkpoint path) on the dataset at ``data``."""
+    from lgdkit.data.formats import open_dataset
+    from lgdkit.prepare import prepare
+    from lgdkit.train import Subset
+
+    if isinstance(model, str):
+        from lgdkit.model.io import load_model
+
+        name = model
+        model = load_model(model, device=device, text_weights=text_weights)
+    else:
+        name = getattr(model, "model_dir", "in-memory")
+    reader = open_dataset(data, format)
+    if limit:
+        reader = Subset(reader, range(min(limit, len(reader))))
+    prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
+    out = score_prepared(model, prep, reader, steps or model.cfg.steps, samples or model.cfg.samples, sampler,
+                         seed)
+    out.update(model=str(name), data=str(data), empty_prompt=empty_prompt)
+    return out

@@ -1,0 +1,174 @@
+"""Turn a dataset into model-ready tensors once: letterboxed images (or cached backbone features), encoded
+prompts and ground-truth grasps in model-input pixels. Training and evaluation share this path.
+
+With a frozen backbone the features of every unique image are computed once and cached on disk next to the
+dataset (``<data>/.lgdkit_cache/``, written atomically), so ablations and baselines on the same data reuse them;
+unique prompts are encoded once (MiniLM is frozen).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lgdkit.logutil import progress
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Prepared:
+    """Model-ready view of a dataset (N samples, I unique images, P unique prompts, G grasps per sample)."""
+
+    image_index: np.ndarray  # int [N] -> row of images/features
+    prompt_index: np.ndarray  # int [N] -> row of prompt tokens
+    grasps: torch.Tensor  # float [N, G, 5] model-input pixels (GT subsampled to G for training)
+    grasp_mask: torch.Tensor  # bool [N, G]
+    gt_all: list  # per sample: float32 [n, 5] every GT grasp, model-input pixels
+    letterbox: np.ndarray  # float [I, 3]: scale, pad_x, pad_y of each image
+    features: np.ndarray | None  # float16 [I, C, g, g] (memmap) when the backbone is frozen
+    images: torch.Tensor | None  # uint8 [I, 3, S, S] otherwise
+    prompt_tokens: torch.Tensor  # float16 [P, L, Dt]
+    prompt_mask: torch.Tensor  # bool [P, L]
+    prompts: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.image_index)
+
+    def batch(self, idx: np.ndarray) -> dict:
+        """The training batch of samples ``idx`` (see ``LGD.training_loss``)."""
+        img = self.image_index[idx]
+        out = {"grasps": self.grasps[idx], "grasp_mask": self.grasp_mask[idx]}
+        if self.features is not None:
+            out["patches"] = torch.from_numpy(np.ascontiguousarray(self.features[img])).float()
+        else:
+            out["image"] = self.images[torch.as_tensor(img)]
+        p = torch.as_tensor(self.prompt_index[idx])
+        mask = self.prompt_mask[p]
+        L = int(mask.sum(1).max())
+        out["text_tokens"] = self.prompt_tokens[p, :L].float()
+        out["text_mask"] = mask[:, :L]
+        return out
+
+
+def _cache_key(model, image_paths: list) -> str:
+    cfg = model.cfg
+    h = hashlib.sha1()
+    h.update(json.dumps([cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale,
+                         cfg.image_size]).encode())
+    for p in image_paths:
+        h.update(str(p).encode())
+        h.update(str(os.path.getsize(p)).encode())
+    return h.hexdigest()[:16]
+
+
+def _load_letterboxed(model, path) -> tuple[torch.Tensor, tuple]:
+    from lgdkit.imageio import read_image
+
+    img = torch.from_numpy(read_image(path))
+    lb, scale, px, py = model.core.letterbox(img)
+    return lb[0], (scale, px, py)
+
+
+def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | None = None,
+            empty_prompt: bool = False, batch_size: int = 32, seed: int = 0, show_progress: bool = True) -> Prepared:
+    """Compute everything the model needs from ``reader`` (a dataset reader yielding ``Sample``)."""
+    rng = np.random.default_rng(seed)
+    samples = [reader[i] for i in range(len(reader))]
+    uniq: dict = {}
+    image_index = np.array([uniq.setdefault(str(s.image), len(uniq)) for s in samples], dtype=np.int64)
+    image_paths = list(uniq)
+    prompts_all = ["" if empty_prompt else s.prompt for s in samples]
+    puniq: dict = {}
+    prompt_index = np.array([puniq.setdefault(p, len(puniq)) for p in prompts_all], dtype=np.int64)
+
+    # letterbox parameters come from the image sizes alone
+    frozen = model.cfg.vision_freeze == "all"
+    features = images = None
+    S = model.cfg.image_size
+    lb = np.zeros((len(image_paths), 3), dtype=np.float64)
+    cache_file = None
+    if frozen:
+        root = Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache"
+        key = _cache_key(model, image_paths)
+        cache_file = root / f"features_{model.cfg.vision}_{S}_{key}.npy"
+        lb_file = cache_file.with_suffix(".letterbox.npy")
+        if cache_file.exists() and lb_file.exists():
+            features = np.load(cache_file, mmap_mode="r")
+            lb = np.load(lb_file)
+            log.info("using cached image features %s", cache_file)
+    if features is None:
+        feats = None
+        imgs = [] if not frozen else None
+        it = range(0, len(image_paths), batch_size)
+        for start in progress(it, desc="encoding images", disable=not show_progress or None):
+            chunk = image_paths[start:start + batch_size]
+            batch = []
+            for j, p in enumerate(chunk):
+                t, params = _load_letterboxed(model, p)
+                batch.append(t)
+                lb[start + j] = params
+            x = torch.stack(batch)
+            if frozen:
+                with torch.no_grad():
+                    f = model.core.encode_image(x.to(model.device)).cpu().numpy().astype(np.float16)
+                if feats is None:
+                    root.mkdir(parents=True, exist_ok=True)
+                    tmp = cache_file.with_name(cache_file.name + ".tmp.npy")
+                    feats = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16,
+                                                      shape=(len(image_paths),) + f.shape[1:])
+                feats[start:start + len(chunk)] = f
+            else:
+                imgs.append(x)
+        if frozen:
+            feats.flush()
+            del feats
+            np.save(cache_file.with_suffix(".letterbox.npy"), lb)
+            os.replace(cache_file.with_name(cache_file.name + ".tmp.npy"), cache_file)
+            features = np.load(cache_file, mmap_mode="r")
+        else:
+            images = torch.cat(imgs) if imgs else torch.zeros(0, 3, S, S, dtype=torch.uint8)
+
+    # prompts: encode each unique prompt once
+    plist = list(puniq)
+    toks, masks = [], []
+    for start in progress(range(0, len(plist), 256), desc="encoding prompts", disable=not show_progress or None):
+        t, m = model.encode_prompts(plist[start:start + 256])
+        toks.append(t.cpu().half())
+        masks.append(m.cpu())
+    model._prompt_cache.clear()  # the prepared tensors hold them now
+    L = max(t.shape[1] for t in toks) if toks else 1
+    Dt = toks[0].shape[2] if toks else 1
+    prompt_tokens = torch.zeros(len(plist), L, Dt, dtype=torch.float16)
+    prompt_mask = torch.zeros(len(plist), L, dtype=torch.bool)
+    row = 0
+    for t, m in zip(toks, masks):
+        prompt_tokens[row:row + t.shape[0], : t.shape[1]] = t
+        prompt_mask[row:row + t.shape[0], : t.shape[1]] = m
+        row += t.shape[0]
+
+    # ground truth in model-input pixels
+    grasps = torch.zeros(len(samples), max_grasps, 5)
+    gmask = torch.zeros(len(samples), max_grasps, dtype=torch.bool)
+    gt_all = []
+    for i, s in enumerate(samples):
+        scale, px, py = lb[image_index[i]]
+        g = s.grasps.astype(np.float64).copy()
+        g[:, 0] = g[:, 0] * scale + px
+        g[:, 1] = g[:, 1] * scale + py
+        g[:, 2:4] *= scale
+        g = g.astype(np.float32)
+        gt_all.append(g)
+        if len(g) > max_grasps:
+            g = g[rng.choice(len(g), max_grasps, replace=False)]
+        grasps[i, : len(g)] = torch.from_numpy(g)
+        gmask[i, : len(g)] = True
+    return Prepared(image_index, prompt_index, grasps, gmask, gt_all, lb, features, images, prompt_tokens,
+                    prompt_mask, plist)

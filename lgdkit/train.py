@@ -1,0 +1,285 @@
+"""Training: one short, linear loop. ``train(TrainOptions(...))`` is ``lgdkit train``.
+
+AdamW, linear warm-up + cosine LR, gradient clipping, EMA weights (the checkpoint's inference weights),
+metrics to ``RUN/metrics.jsonl``, periodic validation with the paper's metric, and atomic checkpoints in
+``RUN/checkpoint/`` (config.json + model.safetensors [EMA] + train_state.pt [weights_only-loadable]) that a
+killed run resumes from at the same step. Under ``torchrun`` it runs DistributedDataParallel (gloo on CPU,
+nccl on GPU); each rank takes its shard of the same seeded per-epoch permutation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lgdkit.errors import InputError, ModelFileError
+from lgdkit.logutil import progress
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainOptions:
+    data: str
+    """Training dataset directory (any supported format)."""
+    out: str = "runs/lgd"
+    """Run directory: checkpoint/, metrics.jsonl, options.json."""
+    preset: str = "cpu"
+    """Model preset (tiny | cpu | paper); ``model_overrides`` change single config fields."""
+    model_overrides: dict = field(default_factory=dict)
+    format: str | None = None
+    val_data: str | None = None
+    """Validation dataset; default: a held-out 5 % of the training scenes (at most ``val_max`` samples)."""
+    val_max: int = 256
+    epochs: float = 10.0
+    max_steps: int | None = None
+    """Stop after this many optimiser steps (overrides epochs)."""
+    batch_size: int = 64
+    lr: float = 5e-4
+    weight_decay: float = 0.01
+    warmup_steps: int = 200
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    seed: int = 0
+    val_every: int = 1000
+    ckpt_every: int = 500
+    log_every: int = 50
+    resume: bool = False
+    empty_prompt: bool = False
+    """Ablation: train (and validate) with every prompt replaced by ""."""
+    text_weights: str | None = None
+    device: str = "cpu"
+    threads: int | None = None
+    progress: bool = True
+
+
+def _dist():
+    """(rank, world, local_rank) from torchrun's environment; initialises the process group once."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, 0
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def lr_at(step: int, total: int, opts: TrainOptions) -> float:
+    if step < opts.warmup_steps:
+        return opts.lr * (step + 1) / opts.warmup_steps
+    p = (step - opts.warmup_steps) / max(1, total - opts.warmup_steps)
+    return opts.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
+
+
+def split_val(reader, fraction: float = 0.05, limit: int = 256, seed: int = 0):
+    """Indices (train, val) split by scene (never the same image in both)."""
+    scene_of = [getattr(reader[i], "scene_id", None) or str(reader[i].image) for i in range(len(reader))]
+    scenes = sorted(set(scene_of))
+    rng = np.random.default_rng(seed)
+    n_val = max(1, int(round(len(scenes) * fraction))) if len(scenes) > 1 else 0
+    val_scenes = set(rng.choice(scenes, n_val, replace=False).tolist()) if n_val else set()
+    val = [i for i, s in enumerate(scene_of) if s in val_scenes][:limit]
+    train = [i for i, s in enumerate(scene_of) if s not in val_scenes]
+    return train, val
+
+
+class Subset:
+    def __init__(self, reader, idx):
+        self.reader, self.idx, self.root = reader, list(idx), reader.root
+        self.format_name = getattr(reader, "format_name", "")
+
+    def __len__(self):
+        return len(self.idx)
+
+    def __getitem__(self, i):
+        return self.reader[self.idx[i]]
+
+    def __getattr__(self, name):
+        return getattr(self.reader, name)
+
+
+def _save(run: Path, model, ema: dict, opt, step: int, epoch: int, opts: TrainOptions, summary: dict) -> None:
+    from lgdkit.model.io import trainable_state, write_model_dir
+
+    raw = {k: v.detach().cpu().clone() for k, v in trainable_state(model).items()}
+    state = {"step": step, "epoch": epoch, "model": raw, "ema": {k: v.cpu() for k, v in ema.items()},
+             "optimizer": opt.state_dict(), "torch_rng": torch.get_rng_state(),
+             "options": json.dumps(dataclasses.asdict(opts))}
+
+    def extra(tmp: Path) -> None:
+        torch.save(state, tmp / "train_state.pt")
+
+    ema_state = dict(raw)
+    ema_state.update({k: v.cpu() for k, v in ema.items()})
+    write_model_dir(model, run / "checkpoint", state=ema_state, extra={"train": summary}, extra_writer=extra)
+
+
+def train(opts: TrainOptions) -> dict:
+    from lgdkit.data.formats import open_dataset
+    from lgdkit.evaluate import score_prepared
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+    from lgdkit.prepare import prepare
+
+    rank, world, local_rank = _dist()
+    if opts.threads:
+        torch.set_num_threads(opts.threads)
+    device = torch.device(opts.device if opts.device != "cuda" else f"cuda:{local_rank}")
+    if opts.device == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda was asked for but no CUDA device is available.")
+    run = Path(opts.out)
+    ckpt = run / "checkpoint"
+    state = None
+    if opts.resume:
+        if not (ckpt / "train_state.pt").exists():
+            old = run / "checkpoint.old"
+            if (old / "train_state.pt").exists():
+                ckpt = old
+            else:
+                raise InputError(f"--resume: {run} has no checkpoint to resume from.")
+        try:
+            state = torch.load(ckpt / "train_state.pt", weights_only=True)
+        except Exception as err:  # corrupted file: say which
+            raise ModelFileError(f"{ckpt}/train_state.pt cannot be read ({err.__class__.__name__}).") from None
+        from lgdkit.model.io import read_config
+
+        cfg, _ = read_config(ckpt)
+    else:
+        if (ckpt / "config.json").exists():
+            raise InputError(f"{run} already holds a checkpoint: pass --resume to continue it or choose another --out.")
+        cfg = make_config(opts.preset, **opts.model_overrides)
+    torch.manual_seed(opts.seed + rank)
+    model = LGD(cfg, text_weights=opts.text_weights).to(device)
+
+    reader = open_dataset(opts.data, opts.format)
+    if len(reader) == 0:
+        raise InputError(f"{opts.data} holds no samples.")
+    if opts.val_data:
+        tr_idx, val_reader = list(range(len(reader))), open_dataset(opts.val_data, opts.format)
+        val_reader = Subset(val_reader, range(min(len(val_reader), opts.val_max)))
+    else:
+        tr_idx, va_idx = split_val(reader, limit=opts.val_max, seed=opts.seed)
+        val_reader = Subset(reader, va_idx) if va_idx else None
+    t0 = time.perf_counter()
+    prep = prepare(Subset(reader, tr_idx), model, empty_prompt=opts.empty_prompt, seed=opts.seed,
+                   show_progress=opts.progress and rank == 0)
+    val_prep = prepare(val_reader, model, empty_prompt=opts.empty_prompt, show_progress=False) if val_reader else None
+    prep_s = time.perf_counter() - t0
+
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
+    names = [n for n, p in model.named_parameters() if p.requires_grad]
+    ema = {n: p.detach().clone() for n, p in model.named_parameters() if p.requires_grad}
+    step, epoch = 0, 0
+    if state is not None:
+        model.load_state_dict(state["model"], strict=False)
+        ema = {k: v.to(device) for k, v in state["ema"].items()}
+        opt.load_state_dict(state["optimizer"])
+        step, epoch = int(state["step"]), int(state["epoch"])
+        torch.set_rng_state(state["torch_rng"])
+    net = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+
+    per_rank = opts.batch_size
+    steps_per_epoch = max(1, len(prep) // (per_rank * world))
+    total = opts.max_steps or int(math.ceil(opts.epochs * steps_per_epoch))
+    metrics = run / "metrics.jsonl"
+    if rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "options.json").write_text(json.dumps(dataclasses.asdict(opts), indent=2))
+    summary = {"samples": len(prep), "val_samples": len(val_prep) if val_prep else 0, "world_size": world,
+               "prepare_s": round(prep_s, 1), "total_steps": total}
+    amp = device.type == "cuda"
+    bar = progress(total=total, initial=step, desc="training", disable=not (opts.progress and rank == 0) or None)
+    t_start, n_seen, last = time.perf_counter(), 0, {}
+    model.train()
+    while step < total:
+        perm = np.random.default_rng(opts.seed * 1000 + epoch).permutation(len(prep))
+        shard = perm[rank::world]
+        first = step - epoch * steps_per_epoch  # resume mid-epoch at the same batch
+        for b in range(max(0, first), steps_per_epoch):
+            if step >= total:
+                break
+            idx = shard[b * per_rank:(b + 1) * per_rank]
+            if len(idx) == 0:
+                break
+            batch = prep.batch(idx)
+            for g in opt.param_groups:
+                g["lr"] = lr_at(step, total, opts)
+            with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=amp):
+                loss, logs = net(batch)  # LGD.forward is training_loss (so DDP can wrap it)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = torch.nn.utils.clip_grad_norm_(params, opts.grad_clip)
+            opt.step()
+            with torch.no_grad():
+                d = min(opts.ema_decay, (1 + step) / (10 + step))
+                for n, p in zip(names, params):
+                    ema[n].mul_(d).add_(p.detach(), alpha=1 - d)
+            step += 1
+            n_seen += len(idx) * world
+            bar.update(1)
+            last = logs
+            if rank == 0 and (step % opts.log_every == 0 or step == total):
+                rate = n_seen / (time.perf_counter() - t_start)
+                rec = {"step": step, "epoch": epoch, "lr": opts.lr and lr_at(step, total, opts),
+                       "grad_norm": float(gnorm), "samples_per_s": round(rate, 1), **logs}
+                with open(metrics, "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+                bar.set_postfix(loss=f"{logs['loss']:.3f}", sps=f"{rate:.0f}")
+            if rank == 0 and val_prep is not None and (step % opts.val_every == 0 or step == total):
+                val = _validate(model, ema, names, val_prep, val_reader, score_prepared)
+                with open(metrics, "a") as f:
+                    f.write(json.dumps({"step": step, "val": val}) + "\n")
+                log.info("step %d: val success %.3f (seen %.3f, unseen %s)", step, val["success"], val["seen"],
+                         val["unseen"])
+                summary["last_val"] = val
+                model.train()
+            if rank == 0 and (step % opts.ckpt_every == 0 or step == total):
+                summary.update(step=step, train_s=round(time.perf_counter() - t_start, 1))
+                _save(run, model, ema, opt, step, epoch, opts, summary)
+        else:
+            epoch += 1
+            continue
+        if step >= total:
+            break
+        epoch += 1
+    bar.close()
+    elapsed = time.perf_counter() - t_start
+    summary.update(step=step, train_s=round(elapsed, 1), last_logs=last,
+                   samples_per_s=round(n_seen / max(elapsed, 1e-9), 1), run=str(run))
+    if rank == 0:
+        _save(run, model, ema, opt, step, epoch, opts, summary)
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+        dist.destroy_process_group()
+    return summary
+
+
+def _validate(model, ema: dict, names: list, val_prep, val_reader, score_prepared) -> dict:
+    """Paper metric on the validation set with the EMA weights (swapped in, then restored)."""
+    backup = {n: p.detach().clone() for n, p in model.named_parameters() if n in ema}
+    with torch.no_grad():
+        for n, p in model.named_parameters():
+            if n in ema:
+                p.copy_(ema[n])
+    try:
+        return score_prepared(model, val_prep, val_reader, steps=model.cfg.steps, samples=model.cfg.samples)
+    finally:
+        with torch.no_grad():
+            for n, p in model.named_parameters():
+                if n in backup:
+                    p.copy_(backup[n])

@@ -1,0 +1,112 @@
+"""The CAN gripper driver against the simulated device on python-can's virtual bus (one channel per test)."""
+
+import dataclasses
+import time
+import uuid
+
+import pytest
+
+from lgdkit.backends.can_gripper import (
+    CanGripper,
+    SimulatedCanGripper,
+    decode_command,
+    decode_status,
+    encode_command,
+    encode_status,
+    fault_names,
+)
+from lgdkit.backends.config import load_profile
+from lgdkit.errors import GripperFaultError, GripperTimeoutError, HeartbeatLostError, SafetyError
+
+
+@pytest.fixture
+def profile():
+    prof = load_profile("iiwa_2f85_sim")
+    prof.can = dataclasses.replace(prof.can, channel=f"test-{uuid.uuid4().hex[:8]}", ack_timeout_s=0.15,
+                                   heartbeat_timeout_s=0.3)
+    prof.gripper = dataclasses.replace(prof.gripper, speed_m_s=1.0, settle_timeout_s=1.0)
+    return prof
+
+
+@pytest.fixture
+def device(profile):
+    with SimulatedCanGripper(profile.can.channel, node_id=profile.can.node_id, heartbeat_period_s=0.05) as dev:
+        yield dev
+
+
+def test_frames_round_trip():
+    op, seq, w, v, f = decode_command(encode_command(1, 300, 0.04237, 0.1, 40.0))
+    assert (op, seq) == (1, 300 & 0xFF)
+    assert w == pytest.approx(0.04237, abs=1e-5) and v == pytest.approx(0.1, abs=1e-4)
+    assert f == pytest.approx(40.0, abs=0.1)
+    assert len(encode_command(1, 0)) == 8 and len(encode_status("holding", 0, 0.0, 0.0, 0)) == 8
+    state, seq, w, f, faults = decode_status(encode_status("holding", 7, 0.0312, 12.3, 0x05))
+    assert (state, seq, faults) == ("holding", 7, 0x05)
+    assert w == pytest.approx(0.0312, abs=1e-5) and f == pytest.approx(12.3, abs=0.1)
+    assert fault_names(0x05) == ("overcurrent", "encoder")
+    # Out-of-range values saturate instead of wrapping around.
+    assert decode_command(encode_command(1, 0, width_m=10.0))[2] == pytest.approx(0.65535)
+
+
+def test_round_trip_open_close_and_hold(profile, device):
+    with CanGripper(profile) as grip:
+        st = grip.open()
+        assert st.state == "reached" and st.width_m == pytest.approx(0.085, abs=1e-4)
+        device.plant.object_width_m = 0.04
+        st = grip.close(force_n=30.0)
+        assert st.state == "holding" and st.holding
+        assert st.width_m == pytest.approx(0.04, abs=2e-4) and st.force_n == pytest.approx(30.0, abs=0.1)
+        assert grip.width() == pytest.approx(0.04, abs=2e-4)
+        device.plant.object_width_m = None
+        grip.open()
+        st = grip.close()
+        assert st.state == "reached" and st.width_m < 1e-4
+        assert grip.status().faults == ()
+        assert device.commands_received == 4
+
+
+def test_no_device_times_out_on_connect(profile):
+    grip = CanGripper(profile)
+    t0 = time.monotonic()
+    with pytest.raises(GripperTimeoutError, match="No heartbeat"):
+        grip.connect()
+    assert time.monotonic() - t0 < 1.0
+    assert not grip.is_connected
+
+
+def test_unanswered_command_times_out(profile, device):
+    with CanGripper(profile) as grip:
+        device.respond = False
+        with pytest.raises(GripperTimeoutError, match="did not acknowledge"):
+            grip.open(0.05)
+
+
+def test_fault_bits_raise_and_reset_clears(profile, device):
+    with CanGripper(profile) as grip:
+        device.faults = 0x01 | 0x02
+        with pytest.raises(GripperFaultError, match="overcurrent, overtemperature"):
+            grip.close()
+        st = grip.reset()
+        assert st.faults == ()
+        assert grip.open(0.06).state == "reached"
+
+
+def test_lost_heartbeat_raises(profile, device):
+    with CanGripper(profile) as grip:
+        grip.open()
+        device.heartbeat_enabled = False
+        time.sleep(profile.can.heartbeat_timeout_s + 0.1)
+        with pytest.raises(HeartbeatLostError, match="stopped sending its heartbeat"):
+            grip.status()
+        with pytest.raises(HeartbeatLostError):
+            grip.close()
+
+
+def test_safety_refusals_send_nothing(profile, device):
+    with CanGripper(profile) as grip:
+        n = device.commands_received
+        with pytest.raises(SafetyError, match="grip force 150.0 N"):
+            grip.close(force_n=150.0)
+        with pytest.raises(SafetyError, match="outside its stroke"):
+            grip.move(0.2)
+        assert device.commands_received == n

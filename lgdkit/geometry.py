@@ -215,9 +215,7 @@ def _intersection_areas(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
         k = poly.shape[1]
         idx = np.arange(k)[None, :]
         valid = idx < count[:, None]
-        d = orient[:, None] * (
-            edge[..., 0] * (poly[..., 1] - q0[..., 1]) - edge[..., 1] * (poly[..., 0] - q0[..., 0])
-        )
+        d = orient[:, None] * (edge[..., 0] * (poly[..., 1] - q0[..., 1]) - edge[..., 1] * (poly[..., 0] - q0[..., 0]))
         nxt_idx = (idx + 1) % np.maximum(count, 1)[:, None]
         d_next = np.take_along_axis(d, nxt_idx, axis=1)
         p_next = np.take_along_axis(poly, nxt_idx[..., None], axis=1)
@@ -258,9 +256,7 @@ def polygon_iou(poly_a, poly_b) -> float:
     b = np.asarray(poly_b, dtype=np.float64)
     for name, p in (("poly_a", a), ("poly_b", b)):
         if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3:
-            raise InputError(
-                f"{name} must be an array of at least 3 points of shape [k, 2], not {list(p.shape)}."
-            )
+            raise InputError(f"{name} must be an array of at least 3 points of shape [k, 2], not {list(p.shape)}.")
     return float(_iou_from_polys(a[None], b[None])[0])
 
 
@@ -387,11 +383,7 @@ def crop_grasps(grasps, x0: float, y0: float) -> np.ndarray:
 def flip_grasps(grasps, image_hw: tuple[int, int], horizontal: bool = True) -> np.ndarray:
     """Grasps after ``np.fliplr`` (``horizontal``) or ``np.flipud`` of an image of size ``(H, W)``."""
     h, w = image_hw
-    M = (
-        np.array([[-1.0, 0.0, w], [0.0, 1.0, 0.0]])
-        if horizontal
-        else np.array([[1.0, 0.0, 0.0], [0.0, -1.0, h]])
-    )
+    M = np.array([[-1.0, 0.0, w], [0.0, 1.0, 0.0]]) if horizontal else np.array([[1.0, 0.0, 0.0], [0.0, -1.0, h]])
     return transform_grasps(grasps, M)
 
 
@@ -465,9 +457,7 @@ def grasps_to_letterbox(grasps, params: Letterbox) -> np.ndarray:
 def grasps_from_letterbox(grasps, params: Letterbox) -> np.ndarray:
     """Grasps in the letterboxed square -> source-image grasps."""
     s = params.scale
-    return transform_grasps(
-        grasps, np.array([[1 / s, 0.0, -params.pad_x / s], [0.0, 1 / s, -params.pad_y / s]])
-    )
+    return transform_grasps(grasps, np.array([[1 / s, 0.0, -params.pad_x / s], [0.0, 1 / s, -params.pad_y / s]]))
 
 
 def letterbox_image(image: np.ndarray, dst_size: int, pad_value: int = 0) -> tuple[np.ndarray, Letterbox]:

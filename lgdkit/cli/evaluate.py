@@ -1,8 +1,42 @@
-"""`lgdkit eval`."""
+"""`lgdkit eval`: the paper's metric (seen / unseen / H) and grounding figures for a model on a dataset."""
 
-from lgdkit.cli._common import not_available
+from __future__ import annotations
+
+from lgdkit.cli._common import add_format_arg, add_model_args, print_json
 
 
 def register(sub, verb: str, help_text: str) -> None:
     p = sub.add_parser(verb, help=help_text, description=help_text)
-    p.set_defaults(func=not_available(verb, "issue 3"))
+    add_model_args(p)
+    p.add_argument("--data", required=True, help="dataset directory")
+    add_format_arg(p)
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
+    p.add_argument("--samples", type=int, default=None, help="grasp samples K per query (default: the model's)")
+    p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"], help="ddpm runs all T steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
+    p.add_argument("--empty-prompt", action="store_true", help="ablation: replace every prompt by ''")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.set_defaults(func=run)
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def run(args) -> int:
+    from lgdkit.evaluate import evaluate
+
+    res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
+                   seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
+                   text_weights=args.text_weights, device=args.device, show_progress=not args.quiet)
+    if args.json:
+        print_json(res)
+        return 0
+    print(f"model {res['model']} on {res['data']} ({res['sampler']}, {res['steps']} steps, K={res['samples']})")
+    print(f"  seen   {_fmt(res['seen'])}  (n={res['n_seen']})")
+    print(f"  unseen {_fmt(res['unseen'])}  (n={res['n_unseen']})")
+    print(f"  H      {_fmt(res['H'])}")
+    print(f"  wrong-object rate {_fmt(res['wrong_object_rate'])}   held-out templates "
+          f"{_fmt(res['heldout_templates'])} (n={res['n_heldout_templates']})   {res['ms_per_query']} ms/query")
+    return 0

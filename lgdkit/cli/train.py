@@ -1,8 +1,70 @@
-"""`lgdkit train`."""
+"""`lgdkit train`: train LGD on a dataset (one process, or many under torchrun)."""
 
-from lgdkit.cli._common import not_available
+from __future__ import annotations
+
+import json
+
+from lgdkit.cli._common import add_format_arg, print_json
 
 
 def register(sub, verb: str, help_text: str) -> None:
-    p = sub.add_parser(verb, help=help_text, description=help_text)
-    p.set_defaults(func=not_available(verb, "issue 3"))
+    p = sub.add_parser(verb, help=help_text, description=help_text + ". Under `torchrun --nproc_per_node=N "
+                       "-m lgdkit train ...` it runs DistributedDataParallel.")
+    p.add_argument("--data", required=True, help="training dataset directory")
+    add_format_arg(p)
+    p.add_argument("--preset", default="cpu", help="model preset: tiny | cpu | paper (default: cpu)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override one LGDConfig field (JSON value), e.g. --set lambda_contrastive=0")
+    p.add_argument("--out", default="runs/lgd", help="run directory (checkpoint/, metrics.jsonl)")
+    p.add_argument("--epochs", type=float, default=10.0)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--val-data", default=None, help="validation dataset (default: 5%% of the training scenes)")
+    p.add_argument("--val-every", type=int, default=1000)
+    p.add_argument("--ckpt-every", type=int, default=500)
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--empty-prompt", action="store_true", help="ablation: replace every prompt by ''")
+    p.add_argument("--text-weights", default=None)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def parse_overrides(items: list[str]) -> dict:
+    from lgdkit.errors import InputError
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise InputError(f"--set expects FIELD=VALUE, got '{item}'.")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def run(args) -> int:
+    from lgdkit.train import TrainOptions, train
+
+    opts = TrainOptions(data=args.data, out=args.out, preset=args.preset, model_overrides=parse_overrides(args.set),
+                        format=args.format, val_data=args.val_data, epochs=args.epochs, max_steps=args.max_steps,
+                        batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_every=args.val_every,
+                        ckpt_every=args.ckpt_every, resume=args.resume, empty_prompt=args.empty_prompt,
+                        text_weights=args.text_weights, device=args.device, threads=args.threads,
+                        progress=not args.quiet)
+    summary = train(opts)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"trained {summary['step']} steps in {summary['train_s']:.0f} s "
+              f"({summary['samples_per_s']:.0f} samples/s); checkpoint: {summary['run']}/checkpoint")
+        if "last_val" in summary:
+            v = summary["last_val"]
+            print(f"validation: success {v['success']:.3f}")
+        print(f"next: lgdkit eval --model {summary['run']} --data DATA")
+    return 0

@@ -378,8 +378,9 @@ class LGD(nn.Module):
     def frozen_prefixes(self) -> List[str]:
         """State-dict prefixes that come from pretrained packages and are not trained (not saved)."""
         out = ["core.text_encoder."]
-        if self.cfg.vision_freeze == "all":
-            out.append("core.vision.")
+        c = self.cfg
+        if c.vision_freeze == "all" and c.vision_pretrained and c.vision_weights is None and c.vision != "tiny":
+            out.append("core.vision.")  # rebuilt from the installed weight package
         return out
 
     def train(self, mode: bool = True):

@@ -1,0 +1,165 @@
+"""LGD model: shapes, the contrastive loss (Proposition 1), scripting, save/load round trip."""
+
+import numpy as np
+import pytest
+import torch
+
+from lgdkit.model.config import GRASP_DIM, LGDConfig, make_config
+from lgdkit.model.diffusion import (
+    GaussianDiffusion,
+    contrastive_loss,
+    contrastive_unhinged,
+    cosine_alpha_bar,
+    gaussian_noise,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    return LGD(make_config("tiny")).eval()
+
+
+def test_cosine_schedule_is_monotone_and_spans_signal_to_noise():
+    ab = cosine_alpha_bar(1000)
+    assert ab.shape == (1000,)
+    assert torch.all(ab[1:] <= ab[:-1])
+    assert ab[0] > 0.999 and ab[-1] < 1e-3
+
+
+def test_noise_is_standard_normal_and_seeded():
+    z = gaussian_noise(7, 100_000)
+    assert abs(float(z.mean())) < 0.02 and abs(float(z.std()) - 1) < 0.02
+    assert torch.equal(gaussian_noise(7, 10), gaussian_noise(7, 10))
+    assert not torch.equal(gaussian_noise(7, 10), gaussian_noise(8, 10))
+    assert not torch.equal(gaussian_noise(7, 10, 0), gaussian_noise(7, 10, 1))
+    assert torch.equal(torch.jit.script(gaussian_noise)(7, 10), gaussian_noise(7, 10))
+
+
+@pytest.mark.parametrize("t", [50, 300, 700])
+def test_proposition_1_unhinged_contrastive_equals_beta2_error(t):
+    # E_eps[ ||(sqrt(ab) x~0 - x_t)/sqrt(1-ab)||^2 - M ] = beta^2 ||x~0 - x0||^2, beta^2 = ab / (1 - ab)
+    torch.manual_seed(t)
+    d = GaussianDiffusion(1000)
+    n = 200_000
+    x0 = torch.rand(1, GRASP_DIM).repeat(n, 1) * 2 - 1
+    x0_tilde = x0 + 0.3 * torch.randn(1, GRASP_DIM)
+    tt = torch.full((n,), t)
+    x_t = d.q_sample(x0, tt, torch.randn(n, GRASP_DIM))
+    ab = d.ab(tt)
+    lhs = contrastive_unhinged(x0_tilde, x_t, ab).mean()
+    beta2 = float(ab[0] / (1 - ab[0]))
+    rhs = beta2 * float((x0_tilde[0] - x0[0]).pow(2).sum())
+    assert abs(float(lhs) - rhs) < 0.05 * rhs + 3 * (2 * GRASP_DIM / n) ** 0.5 * 4
+    hinged = contrastive_loss(x0_tilde, x_t, ab)
+    assert torch.all(hinged >= 0) and torch.all(hinged >= contrastive_unhinged(x0_tilde, x_t, ab))
+
+
+def test_ddim_with_all_steps_and_exact_x0_recovers_x0():
+    d = GaussianDiffusion(1000)
+    x0 = torch.rand(3, GRASP_DIM) * 2 - 1
+    x = torch.randn(3, GRASP_DIM)
+    ts = d.ddim_timesteps(10)
+    assert ts[0] == 1000 and ts[-1] == 1 and len(ts) == 10
+    for i, t in enumerate(ts):
+        x = d.ddim_step(x, x0, t, ts[i + 1] if i + 1 < len(ts) else 0)
+    assert torch.allclose(x, x0, atol=1e-5)
+
+
+def test_codec_round_trip_and_angle_periodicity(tiny_model):
+    codec = tiny_model.core.codec
+    g = torch.tensor([[10.0, 20.0, 15.0, 5.0, 0.3], [30.0, 40.0, 20.0, 8.0, -1.2]])
+    back = codec.decode(codec.encode(g))
+    assert torch.allclose(back, g, atol=1e-4)
+    g2 = g.clone()
+    g2[:, 4] += np.pi
+    assert torch.allclose(codec.encode(g2), codec.encode(g), atol=1e-5)
+
+
+def test_training_loss_shapes_and_gradients(tiny_model):
+    model = tiny_model
+    model.train()
+    B, G = 3, 4
+    batch = {"image": torch.randint(0, 255, (B, 3, 64, 64), dtype=torch.uint8),
+             "prompt": ["grasp the red mug", "the knife by its handle", ""],
+             "grasps": torch.rand(B, G, 5) * torch.tensor([64, 64, 20, 8, 1.0]),
+             "grasp_mask": torch.tensor([[1, 1, 0, 0], [1, 0, 0, 0], [1, 1, 1, 1]], dtype=torch.bool)}
+    loss, logs = model.training_loss(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    assert {"l_diffusion", "l_contrastive", "loss"} <= set(logs)
+    loss.backward()
+    head_grads = [p.grad for p in model.core.head.parameters() if p.requires_grad]
+    assert any(g is not None and g.abs().sum() > 0 for g in head_grads)
+    # the frozen text encoder gets no gradient
+    assert all(p.grad is None for p in model.core.text_encoder.parameters())
+    model.zero_grad()
+    model.eval()
+
+
+def test_ablation_without_x0_tilde_has_no_contrastive_term():
+    from lgdkit.model.lgd import LGD
+
+    m = LGD(make_config("tiny", use_x0_tilde=False))
+    batch = {"image": torch.zeros(2, 3, 64, 64, dtype=torch.uint8), "prompt": ["a", "b"],
+             "grasps": torch.full((2, 1, 5), 20.0), "grasp_mask": torch.ones(2, 1, dtype=torch.bool)}
+    _, logs = m.training_loss(batch)
+    assert "l_contrastive" not in logs
+
+
+def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
+    img = np.random.default_rng(0).integers(0, 255, (90, 200, 3), dtype=np.uint8)
+    p1 = tiny_model.predict(img, "grasp the red mug", samples=5, steps=4, seed=3)
+    p2 = tiny_model.predict(img, "grasp the red mug", samples=5, steps=4, seed=3)
+    assert p1.grasps.shape == (5, 6) and p1.attention.shape == (90, 200)
+    np.testing.assert_array_equal(p1.grasps, p2.grasps)
+    assert np.all(np.diff(p1.grasps[:, 5]) <= 0)  # sorted by score
+    # centres within the original image (the letterbox pad maps outside it only for padded regions)
+    assert np.all(p1.grasps[:, 0] >= -1) and np.all(p1.grasps[:, 0] <= 201)
+    assert np.all(p1.grasps[:, 4] >= -np.pi / 2) and np.all(p1.grasps[:, 4] < np.pi / 2)
+    p3 = tiny_model.predict(img, "grasp the red mug", samples=5, steps=4, seed=4)
+    assert not np.array_equal(p1.grasps, p3.grasps)
+
+
+def test_scripted_core_matches_eager(tiny_model):
+    core = tiny_model.core
+    scripted = torch.jit.script(core)
+    img = torch.randint(0, 255, (50, 70, 3), dtype=torch.uint8)
+    for ddpm, steps in [(False, 4), (True, 1000)]:
+        g1, a1 = core.infer(img, "pick up the blue bottle", 1, steps, 3, ddpm)
+        g2, a2 = scripted.infer(img, "pick up the blue bottle", 1, steps, 3, ddpm)
+        assert torch.allclose(g1, g2, atol=1e-4) and torch.allclose(a1, a2, atol=1e-5)
+
+
+def test_save_load_round_trip(tmp_path, tiny_model):
+    from lgdkit.errors import ModelFileError
+    from lgdkit.model.io import load_model, write_model_dir
+
+    write_model_dir(tiny_model, tmp_path / "ckpt")
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["config.json", "model.safetensors"]
+    loaded = load_model(tmp_path / "ckpt")
+    img = np.full((64, 64, 3), 100, np.uint8)
+    a = tiny_model.predict(img, "grasp the mug", samples=3, steps=3, seed=0).grasps
+    b = loaded.predict(img, "grasp the mug", samples=3, steps=3, seed=0).grasps
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    # frozen pretrained text weights are not stored
+    from safetensors.torch import load_file
+
+    assert not any(k.startswith("core.text_encoder.") for k in load_file(str(tmp_path / "ckpt/model.safetensors")))
+    # corrupted files give ModelFileError
+    (tmp_path / "ckpt/model.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(ModelFileError):
+        load_model(tmp_path / "ckpt")
+    (tmp_path / "ckpt/config.json").write_text("{")
+    with pytest.raises(ModelFileError):
+        load_model(tmp_path / "ckpt")
+    with pytest.raises(ModelFileError):
+        load_model(tmp_path / "nothing")
+
+
+def test_config_rejects_unknown_fields():
+    from lgdkit.errors import ModelFileError
+
+    with pytest.raises(ModelFileError):
+        LGDConfig.from_dict({"image_size": 224, "bogus": 1})

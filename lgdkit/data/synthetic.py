@@ -1,0 +1,248 @@
+"""The synthetic language-grasp data engine: pybullet tabletop scenes -> a native lgdkit dataset.
+
+Each scene index ``i`` is generated from its own rng, ``np.random.default_rng([seed, i])``, in a freshly
+reset pybullet client, so a dataset depends only on the seed (and settings), not on the worker count or on
+resumption. Workers (a multiprocessing pool, one ``BulletClient`` each) build, settle and render scenes and
+label grasps; the main process writes them in scene order through ``NativeWriter`` (atomic per scene), so a
+killed run resumes where it stopped.
+
+Per scene: 1-8 objects (library in ``lgdkit.scene``), an RGB-D camera, several prompts on different
+objects/parts. Object-level prompts target the category's grasp part; the target's ``part`` field is always
+the labelled part, and ``level`` says whether the prompt named it ("part") or only the object ("object").
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lgdkit.errors import InputError
+
+log = logging.getLogger(__name__)
+
+GENERATOR_VERSION = "lgdkit-synthetic-1"
+SPLIT_CHOICES = ("all", "base", "new")
+
+
+@dataclass
+class SynthConfig:
+    """Generation settings (all stored in info.json).
+
+    size: image side in pixels; style: "randomized" or "plain"; split: which categories prompts may target;
+    n_objects: inclusive range of objects per scene; prompts_per_scene: at most this many prompts;
+    part_prompt_prob: chance of a part-level prompt for multi-part categories; heldout_prob: chance that a
+    prompt uses a held-out template (for language-generalisation evaluation; trainers skip those);
+    min_grasps: prompts with fewer positive labels are dropped; min_part_px: smallest visible target part;
+    jaw_m, margin_m, max_open_m: the gripper, converted to pixels at the target's depth;
+    category_split: {"base": [...], "new": [...]} (default: the library's fixed 70/30 split).
+    """
+
+    size: int = 224
+    style: str = "randomized"
+    split: str = "all"
+    n_objects: tuple = (1, 8)
+    prompts_per_scene: int = 4
+    part_prompt_prob: float = 0.5
+    heldout_prob: float = 0.1
+    min_grasps: int = 3
+    min_part_px: int = 25
+    jaw_m: float = 0.02
+    margin_m: float = 0.008
+    max_open_m: float = 0.085
+    category_split: dict = field(default_factory=dict)
+
+
+def _make_client():
+    import pybullet as p
+    from pybullet_utils.bullet_client import BulletClient
+
+    return BulletClient(connection_mode=p.DIRECT)
+
+
+def _label_config(cfg: SynthConfig, px_per_m: float):
+    from lgdkit.scene.grasps import LabelConfig
+
+    return LabelConfig(jaw_px=max(cfg.jaw_m * px_per_m, 3.0), margin_px=max(cfg.margin_m * px_per_m, 1.5),
+                       max_open_px=cfg.max_open_m * px_per_m)
+
+
+def make_scene(client, seed: int, index: int, cfg: SynthConfig) -> dict:
+    """Generate scene ``index`` of a dataset with ``seed``: returns the writer's inputs.
+
+    ``{"scene": dict, "rgb": uint8 [H, W, 3], "depth": float32 [H, W], "seg": uint16 [H, W],
+    "samples": [dict]}``; deterministic for (seed, index, cfg).
+    """
+    from lgdkit.scene import CATEGORIES, build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
+    from lgdkit.scene.camera import apply_looks
+    from lgdkit.scene.grasps import label_grasps
+
+    rng = np.random.default_rng([seed, index])
+    split_of = {c: s for s, cats in cfg.category_split.items() for c in cats}
+    targets = [c for c in CATEGORIES if cfg.split == "all" or split_of.get(c) == cfg.split]
+    pool = targets if cfg.split == "base" else list(CATEGORIES)
+    client.resetSimulation()
+    spec = sample_scene_spec(rng, tuple(cfg.n_objects), cfg.style, categories=pool,
+                             require_one_of=targets if cfg.split == "new" else None)
+    built = build_scene(client, spec)
+    settle(client, built)
+    camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z)
+    rgb, depth, seg = render(client, camera, built)
+    rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
+
+    obj_of_px = seg.astype(np.int32) // 16 - 1
+    part_of_px = seg.astype(np.int32) % 16
+    free = seg == 0
+    candidates = []  # (object, part index, level)
+    for o in spec.objects:
+        if o.category not in targets:
+            continue
+        cat = CATEGORIES[o.category]
+        if len(cat.parts) > 1 and rng.random() < cfg.part_prompt_prob:
+            candidates.append((o, int(rng.integers(len(cat.parts))), "part"))
+        else:
+            candidates.append((o, cat.grasp_part_index, "object"))
+    order = rng.permutation(len(candidates))
+    samples = []
+    for k in order:
+        if len(samples) >= cfg.prompts_per_scene:
+            break
+        o, part_idx, level = candidates[k]
+        cat = CATEGORIES[o.category]
+        obj_mask = obj_of_px == o.id
+        part_mask = obj_mask & (part_of_px == part_idx)
+        if part_mask.sum() < cfg.min_part_px:
+            continue
+        heldout = rng.random() < cfg.heldout_prob
+        prompt = make_prompt(rng, spec, o.id, cat.parts[part_idx] if level == "part" else None,
+                             "heldout" if heldout else "train")
+        if prompt is None:
+            continue
+        z = float(np.median(depth[part_mask]))
+        labels = label_grasps(part_mask, obj_mask, free, rng, _label_config(cfg, camera.pixels_per_metre(z)))
+        if len(labels.grasps) < cfg.min_grasps:
+            continue
+        text, template = prompt
+        samples.append({
+            "id": f"{index:07d}_{len(samples):02d}",
+            "prompt": text,
+            "target": {"object_id": o.id, "category": o.category, "color": o.color, "part": cat.parts[part_idx]},
+            "split": split_of.get(o.category, "base"),
+            "grasps": labels.grasps,
+            "template": template,
+            "level": level,
+            "scores": np.round(labels.score, 4),
+        })
+    objects = [{
+        "id": o.id, "category": o.category, "color": o.color, "size_word": o.size_word,
+        "parts": list(CATEGORIES[o.category].parts), "pose": built.object_pose(client, o.id),
+        "accent_color": o.accent_color, "scale": round(o.scale, 4),
+    } for o in spec.objects]
+    scene = {
+        "scene_id": f"{index:07d}",
+        "camera": {"K": camera.K, "T_world_camera": camera.T_world_camera, "width": camera.width,
+                   "height": camera.height},
+        "objects": objects,
+        "spec": spec.to_dict(),
+    }
+    return {"scene": scene, "rgb": rgb, "depth": depth_noisy, "seg": seg, "samples": samples}
+
+
+# One pybullet client per worker process (created by the pool initializer, never in the parent).
+_WORKER_CLIENT = None
+
+
+def _init_worker() -> None:
+    global _WORKER_CLIENT
+    _WORKER_CLIENT = _make_client()
+
+
+def _work(args):
+    seed, index, cfg = args
+    return index, make_scene(_WORKER_CLIENT, seed, index, cfg)
+
+
+def _info(seed: int, cfg: SynthConfig) -> dict:
+    from lgdkit.scene import HELDOUT_TEMPLATES, TEMPLATES
+
+    c = asdict(cfg)
+    split = c.pop("category_split")
+    return {
+        "generator_version": GENERATOR_VERSION, "format": "native", "seed": int(seed), "image_size": cfg.size,
+        "style": cfg.style, "split": cfg.split, "category_split": split,
+        "heldout_templates": sorted(HELDOUT_TEMPLATES), "templates": {**TEMPLATES, **HELDOUT_TEMPLATES},
+        "config": c,
+    }
+
+
+def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, workers: int = 1,
+                     split: str = "all", style: str = "randomized", progress: bool = True,
+                     config: SynthConfig | None = None) -> dict:
+    """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
+
+    Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
+    settings skips committed scenes (and a larger ``scenes`` extends the dataset). ``config`` overrides
+    the defaults of ``SynthConfig`` (its size/style/split are replaced by the arguments). Returns a summary:
+    scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
+    """
+    from lgdkit.data.native import NativeWriter
+    from lgdkit.logutil import progress as progress_bar
+    from lgdkit.scene import default_split
+
+    if split not in SPLIT_CHOICES:
+        raise InputError(f"Unknown split {split!r}; use one of {', '.join(SPLIT_CHOICES)}.")
+    if scenes < 0 or workers < 1 or size < 32:
+        raise InputError("Need scenes >= 0, workers >= 1 and an image size of at least 32 pixels.")
+    cfg = config or SynthConfig()
+    cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split})
+    if not cfg.category_split:
+        cfg.category_split = default_split()
+    from lgdkit.scene import STYLES
+
+    if style not in STYLES:
+        raise InputError(f"Unknown style {style!r}; use one of {', '.join(STYLES)}.")
+    info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes}
+    t0 = time.perf_counter()
+    n_new_scenes = n_new_samples = n_new_grasps = 0
+    with NativeWriter(out_dir, info, resume=True) as writer:
+        done = writer.done_scene_ids()
+        todo = [i for i in range(scenes) if f"{i:07d}" not in done]
+        bar = progress_bar(total=len(todo), desc="scenes", **({} if progress else {"disable": True}))
+
+        def write(res):
+            nonlocal n_new_scenes, n_new_samples, n_new_grasps
+            writer.write_scene(res["scene"], res["rgb"], res["depth"], res["seg"], res["samples"])
+            n_new_scenes += 1
+            n_new_samples += len(res["samples"])
+            n_new_grasps += sum(len(s["grasps"]) for s in res["samples"])
+            bar.update(1)
+
+        if workers == 1 or len(todo) <= 1:
+            client = _make_client()
+            try:
+                for i in todo:
+                    write(make_scene(client, seed, i, cfg))
+            finally:
+                client.disconnect()
+        else:
+            method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            with mp.get_context(method).Pool(workers, initializer=_init_worker) as pool:
+                for _, res in pool.imap(_work, [(seed, i, cfg) for i in todo], chunksize=1):
+                    write(res)
+        bar.close()
+        counts = writer.counts
+    elapsed = time.perf_counter() - t0
+    summary = {
+        "out_dir": str(Path(out_dir).absolute()), "scenes_written": n_new_scenes, "samples_written": n_new_samples,
+        "scenes_total": counts["scenes"], "samples_total": counts["samples"],
+        "samples_per_split": counts["samples_per_split"],
+        "grasps_per_sample": round(n_new_grasps / max(n_new_samples, 1), 2),
+        "elapsed_s": round(elapsed, 2), "scenes_per_s": round(n_new_scenes / elapsed, 2) if elapsed > 0 else None,
+        "workers": workers,
+    }
+    log.info("generated %d scenes (%d samples) in %.1f s", n_new_scenes, n_new_samples, elapsed)
+    return summary

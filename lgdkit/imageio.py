@@ -143,6 +143,22 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     return depth
 
 
+def write_image(path: str | os.PathLike, image_rgb: np.ndarray) -> Path:
+    """Write a ``uint8 [H, W, 3]`` RGB image; the format follows the extension (PNG, JPEG, BMP, TIFF)."""
+    p = Path(path)
+    if p.suffix.lower() not in IMAGE_EXTENSIONS:
+        raise InputError(f"cannot write image {p}: use one of {', '.join(IMAGE_EXTENSIONS)}.")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    ok, buf = cv2.imencode(p.suffix.lower(), np.ascontiguousarray(image_rgb[:, :, ::-1]))
+    if not ok:
+        raise InputError(f"cannot encode an image as {p.suffix} for {p}.")
+    try:
+        buf.tofile(p)
+    except OSError as err:
+        raise InputError(f"cannot write {p}: {err.strerror or err}") from None
+    return p
+
+
 class VideoReader:
     """Frames of a video file as ``uint8 [H, W, 3]`` RGB. Iterate it; use as a context manager."""
 
@@ -329,12 +345,16 @@ class Source:
         else:
             self.kind = "image"
             self._files = [p]
+            self._image = read_image(p)  # a single image is decoded (and checked) at once
 
     @property
     def is_stream(self) -> bool:
         return self.kind in ("video", "camera")
 
     def __iter__(self) -> Iterator[tuple[str, np.ndarray]]:
+        if self.kind == "image":
+            yield str(self._files[0]), self._image
+            return
         if self._stream is None:
             for f in self._files:
                 yield str(f), read_image(f)
@@ -359,7 +379,7 @@ def iter_source(source: str | os.PathLike | None = None, camera: int | None = No
 
     Names are the file path for images, ``"<path>#<frame index>"`` for video frames and
     ``"camera:<index>#<frame index>"`` for camera frames.
-    The source is opened (and checked) at once, before the first frame is asked for.
+    The source is opened (and checked; a single image decoded) at once, before the first frame is asked for.
     """
     src = Source(source, camera)
 

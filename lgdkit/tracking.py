@@ -7,10 +7,11 @@ neither the innovation nor the average ever needs wrapping (theta = atan2(s, c) 
 
 Motion: constant velocity for the centre (white-noise acceleration), random walks for (c, s, w, h).
 
-Each update picks, among the frame's candidate grasps, the one closest to the prediction in Mahalanobis
-distance; a candidate farther than the chi-square gate is an outlier and is not used (the filter coasts on
-its prediction). After ``max_misses`` frames in a row without an accepted measurement the target counts as
-lost: the track is dropped and re-acquired from the frame's best-scoring grasp.
+Each update takes, among the frame's candidate grasps inside the chi-square gate around the prediction
+(Mahalanobis distance), the best-scoring one; candidates outside the gate are outliers and are not used, and
+a frame with none inside only advances the prediction (the filter coasts). After ``max_misses`` frames in a
+row without an accepted measurement the target counts as lost: the track is dropped and re-acquired from the
+frame's best-scoring grasp.
 """
 
 from __future__ import annotations
@@ -156,8 +157,11 @@ class GraspTracker:
         accepted = False
         if len(cand):
             d2 = self.mahalanobis2(cand)
-            best = int(np.argmin(d2))
-            if d2[best] <= self.config.gate_chi2:
+            inside = np.flatnonzero(d2 <= self.config.gate_chi2)
+            if len(inside):
+                # The best-scoring candidate inside the gate: the model's choice, where it agrees with the
+                # track. (Taking the nearest of many samples would pull the filter onto its own prediction.)
+                best = inside[np.lexsort((d2[inside], -cand[inside, 5]))[0]]
                 self.kf.update(grasp_to_measurement(cand[best]))
                 self.score = float(cand[best, 5])
                 accepted = True

@@ -1,0 +1,483 @@
+"""Inference on images, folders, videos, cameras and batches of (image, prompt) pairs.
+
+``detect(source, prompt, ...)`` and ``detect_batch(pairs_jsonl, ...)`` check their inputs, load the model
+once and return an iterator of :class:`Detection` (one per image or frame), writing overlays as they go.
+``lgdkit detect`` is a thin layer over them. Grasps are ``float32 [K, 6]`` (x, y, w, h, theta, score) in the
+pixels of the original image, best first (docs/architecture.md).
+
+On a stream (video file or camera) the prompt is encoded once, a Kalman filter
+(:class:`lgdkit.tracking.GraspTracker`) follows the chosen grasp from frame to frame, and the processing
+rate (FPS) is logged, printed and drawn on the annotated video.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import lgdkit
+from lgdkit import imageio
+from lgdkit.errors import InputError, NotAvailableError
+from lgdkit.tracking import GraspTracker, TrackerConfig
+
+log = logging.getLogger(__name__)
+
+MAX_PROMPT_CHARS = 1000
+GRASP_KEYS = ("x", "y", "w", "h", "theta", "score")
+# Depth at a grasp: median of the valid readings in a (2r+1)^2 window around its centre.
+DEPTH_WINDOW_RADIUS_PX = 2
+# How often a stream logs its frame rate.
+FPS_LOG_EVERY_S = 2.0
+_PROMPT_CACHE_SIZE = 64
+
+
+def validate_prompt(prompt: Any) -> str:
+    """The prompt, stripped; raises InputError when it is not text, empty, or over MAX_PROMPT_CHARS."""
+    if not isinstance(prompt, str):
+        raise InputError(f"the prompt must be text, got {type(prompt).__name__}.")
+    text = prompt.strip()
+    if not text:
+        raise InputError('the prompt is empty: say what to grasp, e.g. "grasp the knife by its handle".')
+    if len(text) > MAX_PROMPT_CHARS:
+        raise InputError(f"the prompt has {len(text)} characters; the limit is {MAX_PROMPT_CHARS}.")
+    return text
+
+
+def _json_float(v: float) -> float:
+    # The shortest decimal that round-trips the float32 (what the C++ runner prints too).
+    return float(str(np.float32(v)))
+
+
+def grasps_to_json(grasps: np.ndarray, depth_m: list | None = None) -> list[dict]:
+    """``[K, 6]`` grasps -> ``[{"x", "y", "w", "h", "theta", "score"(, "depth_m")}, ...]``."""
+    rows = []
+    for i, g in enumerate(np.asarray(grasps, dtype=np.float32).reshape(-1, 6)):
+        row = {k: _json_float(v) for k, v in zip(GRASP_KEYS, g, strict=True)}
+        if depth_m is not None:
+            row["depth_m"] = None if depth_m[i] is None else round(float(depth_m[i]), 4)
+        rows.append(row)
+    return rows
+
+
+@dataclass
+class Detection:
+    """The result for one image or frame (``to_json()`` gives the ``--json`` object)."""
+
+    source: str
+    prompt: str
+    model: str
+    grasps: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), np.float32))
+    """float32 [K, 6] (x, y, w, h, theta, score) in original pixels, best first."""
+    timing_ms: dict = field(default_factory=dict)
+    attention: np.ndarray | None = None
+    """float32 [H, W] in [0, 1]: the prompt's attention over the image (not in the JSON)."""
+    id: Any = None
+    """The query's id (batch mode)."""
+    frame: int | None = None
+    """Frame index (streams)."""
+    tracked: np.ndarray | None = None
+    """float32 [6]: the Kalman-filtered grasp (streams); None while the target is lost."""
+    track_status: str | None = None
+    fps: float | None = None
+    depth_m: list | None = None
+    """Depth at each grasp's centre (m), None where the depth map has no reading (with ``depth``)."""
+    out_path: str | None = None
+    error: str | None = None
+    """Why this query failed (batch mode keeps going); grasps are then empty."""
+
+    def to_json(self) -> dict:
+        d: dict[str, Any] = {}
+        if self.id is not None:
+            d["id"] = self.id
+        d.update(source=self.source, prompt=self.prompt, model=self.model)
+        if self.error is not None:
+            d["error"] = self.error
+            return d
+        d["grasps"] = grasps_to_json(self.grasps, self.depth_m)
+        d["timing_ms"] = {k: round(float(v), 3) for k, v in self.timing_ms.items()}
+        if self.frame is not None:
+            d["frame"] = self.frame
+            d["tracked"] = None if self.tracked is None else grasps_to_json(self.tracked)[0]
+            d["track_status"] = self.track_status
+            d["fps"] = None if self.fps is None else round(self.fps, 2)
+        if self.out_path is not None:
+            d["out"] = self.out_path
+        return d
+
+
+def format_table(det: Detection) -> str:
+    """A readable block for one image: header line, then one row per grasp."""
+    head = f"{det.source}" if det.id is None else f"[{det.id}] {det.source}"
+    if det.error is not None:
+        return f"{head}: error: {det.error}"
+    total = det.timing_ms.get("total")
+    lines = [f'{head}  "{det.prompt}"  model={det.model}' + (f"  {total:.1f} ms" if total is not None else "")]
+    if not len(det.grasps):
+        lines.append("  (no grasps)")
+        return "\n".join(lines)
+    depth_col = det.depth_m is not None
+    lines.append("     #        x        y        w        h    theta    score" + ("  depth_m" if depth_col else ""))
+    for i, g in enumerate(det.grasps):
+        row = f"  {i + 1:4d} {g[0]:8.1f} {g[1]:8.1f} {g[2]:8.1f} {g[3]:8.1f} {g[4]:8.3f} {g[5]:8.3f}"
+        if depth_col:
+            d = det.depth_m[i]
+            row += "        -" if d is None else f" {d:8.3f}"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def format_frame_line(det: Detection) -> str:
+    """One line per stream frame: the tracked grasp, the raw count, the frame rate."""
+    fps = "" if det.fps is None else f"  {det.fps:5.1f} FPS"
+    if det.tracked is None:
+        return f"frame {det.frame:5d}  {det.track_status:8s}  {len(det.grasps)} grasps{fps}"
+    x, y, w, h, th, s = (float(v) for v in det.tracked)
+    return (f"frame {det.frame:5d}  {det.track_status:8s}  x={x:7.1f} y={y:7.1f} w={w:6.1f} h={h:6.1f} "
+            f"theta={th:6.3f} score={s:.3f}  {len(det.grasps)} grasps{fps}")
+
+
+def depth_at(depth: np.ndarray, grasps: np.ndarray, radius_px: int = DEPTH_WINDOW_RADIUS_PX) -> list:
+    """Median valid depth (m) around each grasp centre; None where there is no valid reading."""
+    h, w = depth.shape
+    out: list = []
+    for g in np.asarray(grasps).reshape(-1, 6):
+        cx, cy = int(round(float(g[0]))), int(round(float(g[1])))
+        y0, x0 = max(0, cy - radius_px), max(0, cx - radius_px)
+        win = depth[y0:min(h, cy + radius_px + 1), x0:min(w, cx + radius_px + 1)]
+        valid = win[np.isfinite(win) & (win > 0)]
+        out.append(float(np.median(valid)) if valid.size else None)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Model and drawing
+
+
+def load(model: Any = "default", device: str = "cpu", text_weights: str | None = None) -> tuple[Any, str]:
+    """``(model, name)``: a name or path is loaded with :func:`lgdkit.load_model`; a model object passes."""
+    if not isinstance(model, str | os.PathLike):
+        return model, str(getattr(model, "name", type(model).__name__))
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise NotAvailableError(f"--device cuda: no CUDA GPU is usable here (torch {torch.__version__}).")
+    # Errors of the model file itself (missing, corrupted, wrong version) come from the loader.
+    return lgdkit.load_model(str(model), device=device, text_weights=text_weights), str(model)
+
+
+class _PromptCache:
+    """Encodes each prompt once (``model.encode_prompt``), keeping the most recent few."""
+
+    def __init__(self, model):
+        self.model, self._cache = model, {}
+
+    def get(self, prompt: str):
+        if prompt in self._cache:
+            self._cache[prompt] = self._cache.pop(prompt)  # most recent last
+        else:
+            if len(self._cache) >= _PROMPT_CACHE_SIZE:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[prompt] = self.model.encode_prompt(prompt)
+        return self._cache[prompt]
+
+
+def _predict(model, cache: _PromptCache, image, prompt, samples, steps, seed, top_k):
+    return model.predict(image, prompt, samples=samples, steps=steps, seed=seed, top_k=top_k,
+                         prompt_cache=cache.get(prompt))
+
+
+def _attention_for(pred, hw: tuple[int, int]) -> np.ndarray | None:
+    att = getattr(pred, "attention", None)
+    if att is None:
+        return None
+    att = np.asarray(att, dtype=np.float32)
+    if att.shape != hw:  # a model may give it at its own resolution
+        import cv2
+
+        att = cv2.resize(att, (hw[1], hw[0]), interpolation=cv2.INTER_LINEAR)
+    return att
+
+
+def render_overlay(image: np.ndarray, det: Detection, attention: bool = False, max_grasps: int = 5) -> np.ndarray:
+    """The picture ``--out`` writes: the grasps, the attention heat (``attention``), a caption below.
+
+    On a stream the tracked grasp is drawn highlighted over the raw best few (thin, orange).
+    """
+    from lgdkit import draw
+
+    img = image
+    if attention and det.attention is not None:
+        img = draw.overlay_heatmap(img, det.attention)
+    if det.frame is not None:
+        if len(det.grasps):
+            img = draw.draw_grasps(img, det.grasps[:3], color=draw.OTHER_COLOR, thickness=1)
+        if det.tracked is not None:
+            img = draw.draw_grasps(img, det.tracked[None], color=draw.BEST_COLOR)
+        best = det.tracked
+    else:
+        img = draw.draw_grasps(img, det.grasps, max_grasps=max_grasps)
+        best = det.grasps[0] if len(det.grasps) else None
+    caption = f'"{det.prompt}"' + ("" if best is None else f"  score {float(best[5]):.2f}")
+    if det.frame is not None:
+        caption += f"  {det.track_status}" + ("" if det.fps is None else f"  {det.fps:.1f} FPS")
+    return draw.draw_caption(img, caption)
+
+
+def _fit_height(img: np.ndarray, height: int) -> np.ndarray:
+    """Crop or pad (dark, at the bottom) so every frame of an annotated video has the first one's height."""
+    if img.shape[0] >= height:
+        return img[:height]
+    pad = np.full((height - img.shape[0],) + img.shape[1:], 24, np.uint8)
+    return np.concatenate([img, pad], axis=0)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Images, folders, streams
+
+
+def _check_out(out, kind: str) -> Path | None:
+    if out is None:
+        return None
+    p = Path(out)
+    if kind == "image" and p.suffix.lower() not in imageio.IMAGE_EXTENSIONS:
+        raise InputError(f"--out {p}: for an image SOURCE give a picture path (.png, .jpg, ...).")
+    if kind in ("folder", "batch") and p.suffix.lower() in imageio.IMAGE_EXTENSIONS + imageio.VIDEO_EXTENSIONS:
+        raise InputError(f"--out {p}: for a {kind} give a folder; one overlay per image is written into it.")
+    if kind in ("video", "camera") and p.suffix.lower() not in imageio.VIDEO_CODECS:
+        raise InputError(f"--out {p}: for a {kind} give a video path ending in .mp4 (mp4v) or .avi (MJPG).")
+    return p
+
+
+def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: Any = "default",
+           camera: int | None = None, top_k: int | None = None, samples: int | None = None,
+           steps: int | None = None, seed: int | None = 0, depth: str | os.PathLike | None = None,
+           out: str | os.PathLike | None = None, attention: bool = False, device: str = "cpu",
+           text_weights: str | None = None, max_frames: int | None = None,
+           tracker_config: TrackerConfig | None = None) -> Iterator[Detection]:
+    """Grasps for ``prompt`` on an image file, a folder of images, a video file or camera ``camera``.
+
+    ``model`` is "default", a checkpoint path, or an already loaded model. ``samples``/``steps`` default to
+    the model's config. ``out``: a picture (image), a folder (folder) or a .mp4/.avi (stream). ``depth``: a
+    depth map for a single image; each grasp then carries the depth at its centre. Inputs, the output path
+    and the model are checked and loaded before this returns; the iterator yields one Detection per image
+    or frame (``max_frames`` stops a stream early).
+    """
+    prompt = validate_prompt(prompt)
+    if top_k is not None and top_k < 1:
+        raise InputError(f"--top-k must be at least 1, got {top_k}.")
+    src = imageio.Source(source, camera)
+    try:
+        out_path = _check_out(out, src.kind)
+        if attention and out_path is None:
+            raise InputError("--attention draws the attention map on the --out picture; give --out PATH.")
+        depth_map = None
+        if depth is not None:
+            if src.kind != "image":
+                raise InputError("--depth goes with a single image SOURCE (one depth map per image).")
+            depth_map = imageio.read_depth(depth)
+        net, name = load(model, device, text_weights)
+    except BaseException:
+        src.close()
+        raise
+    opts = dict(samples=samples, steps=steps, seed=seed)
+    if src.is_stream:
+        return _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
+                           GraspTracker(tracker_config))
+    return _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map)
+
+
+def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map) -> Iterator[Detection]:
+    cache = _PromptCache(net)
+    with src:
+        for source_name, (t_read_ms, image) in _timed(src):
+            t0 = time.perf_counter()
+            pred = _predict(net, cache, image, prompt, top_k=top_k, **opts)
+            grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
+            timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+            timing["total"] = t_read_ms + (time.perf_counter() - t0) * 1e3
+            det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]))
+            if depth_map is not None:
+                if depth_map.shape != image.shape[:2]:
+                    raise InputError(f"the depth map is {depth_map.shape[1]}x{depth_map.shape[0]} but the image "
+                                     f"is {image.shape[1]}x{image.shape[0]}; they must match.")
+                det.depth_m = depth_at(depth_map, grasps)
+            if out_path is not None:
+                # a.jpg -> a_jpg.png, so a.jpg and a.png in one folder do not overwrite each other.
+                stem = Path(source_name).name.replace(".", "_")
+                target = out_path if src.kind == "image" else out_path / f"{stem}.png"
+                imageio.write_image(target, render_overlay(image, det, attention))
+                det.out_path = str(target)
+            yield det
+
+
+def _timed(frames):
+    """(name, (read_ms, frame)) for each item of an iterable of (name, frame)."""
+    it = iter(frames)
+    while True:
+        t0 = time.perf_counter()
+        try:
+            name, frame = next(it)
+        except StopIteration:
+            return
+        yield name, ((time.perf_counter() - t0) * 1e3, frame)
+
+
+def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
+                tracker: GraspTracker) -> Iterator[Detection]:
+    cache = _PromptCache(net)
+    t_enc = time.perf_counter()
+    cache.get(prompt)  # the prompt is encoded once, before the first frame
+    log.info("prompt encoded in %.1f ms; streaming from %s", (time.perf_counter() - t_enc) * 1e3, src.name)
+    writer = None
+    t_start = last_log = time.perf_counter()
+    ema_dt = None
+    n = 0
+    try:
+        with src:
+            for i, (_, (t_read_ms, frame)) in enumerate(_timed(src)):
+                if max_frames is not None and i >= max_frames:
+                    break
+                t0 = time.perf_counter()
+                # The tracker chooses among all samples; --top-k only trims what is reported.
+                pred = _predict(net, cache, frame, prompt, top_k=None, **opts)
+                grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
+                # Video time comes from the file's frame rate; a camera's from the wall clock.
+                t_s = i / src.fps if src.kind == "video" else t0 - t_start
+                tracked = tracker.update(grasps, t_s)
+                now = time.perf_counter()
+                dt = now - t0 + t_read_ms / 1e3
+                ema_dt = dt if ema_dt is None else 0.9 * ema_dt + 0.1 * dt
+                fps = 1.0 / ema_dt if ema_dt > 0 else math.inf
+                timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+                timing["total"] = dt * 1e3
+                det = Detection(src.name, prompt, name, grasps[:top_k], timing,
+                                _attention_for(pred, frame.shape[:2]), frame=i, tracked=tracked,
+                                track_status=tracker.status, fps=fps)
+                if out_path is not None:
+                    picture = render_overlay(frame, det, attention)
+                    if writer is None:
+                        writer = imageio.VideoWriter(out_path, src.fps)
+                        video_h = picture.shape[0]
+                    writer.write(_fit_height(picture, video_h))
+                    det.out_path = str(out_path)
+                n += 1
+                if now - last_log >= FPS_LOG_EVERY_S:
+                    log.info("frame %d: %.1f FPS (%s)", i, fps, tracker.status)
+                    last_log = now
+                yield det
+    finally:
+        if writer is not None:
+            writer.close()
+        elapsed = time.perf_counter() - t_start
+        if n:
+            log.info("%d frames in %.1f s (%.1f FPS overall)%s", n, elapsed, n / max(elapsed, 1e-9),
+                     f"; wrote {out_path}" if writer is not None else "")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Batch
+
+
+@dataclass
+class Query:
+    """One line of a batch file."""
+
+    id: Any
+    image: Path
+    prompt: str
+    line: int
+
+
+def read_pairs(path: str | os.PathLike) -> list[Query]:
+    """Parse a batch file: one JSON object per line, ``{"image": path, "prompt": str, "id": ...}``.
+
+    Relative image paths resolve against the file's folder; a missing ``id`` becomes the line number.
+    Every line is checked (JSON, keys, prompt, the image exists) before any is run.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"batch file not found: {p}")
+    queries: list[Query] = []
+    with open(p, encoding="utf-8") as f:
+        for n, line in enumerate(f, start=1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as err:
+                raise InputError(f"{p}:{n}: not valid JSON ({err.msg}).") from None
+            if not isinstance(obj, dict) or not isinstance(obj.get("image"), str) or "prompt" not in obj:
+                raise InputError(f'{p}:{n}: each line needs {{"image": path, "prompt": text, "id": ...}}.')
+            try:
+                prompt = validate_prompt(obj["prompt"])
+            except InputError as err:
+                raise InputError(f"{p}:{n}: {err}") from None
+            image = Path(obj["image"]).expanduser()
+            if not image.is_absolute():
+                image = p.parent / image
+            if not image.is_file():
+                raise InputError(f"{p}:{n}: image not found: {image}")
+            queries.append(Query(obj.get("id", n), image, prompt, n))
+    if not queries:
+        raise InputError(f"batch file {p} holds no queries.")
+    return queries
+
+
+def _safe_stem(value: Any) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(value)).strip("._") or "query"
+
+
+def detect_batch(pairs: str | os.PathLike, *, model: Any = "default", top_k: int | None = None,
+                 samples: int | None = None, steps: int | None = None, seed: int | None = 0,
+                 out: str | os.PathLike | None = None, attention: bool = False, device: str = "cpu",
+                 text_weights: str | None = None) -> Iterator[Detection]:
+    """Run every query of a batch file (see :func:`read_pairs`) with the model loaded once.
+
+    Yields one Detection per query, in file order, with its ``id``. An image that exists but cannot be
+    decoded gives a Detection with ``error`` set, and the batch goes on. ``out``: a folder of overlays
+    named by id.
+    """
+    queries = read_pairs(pairs)
+    if top_k is not None and top_k < 1:
+        raise InputError(f"--top-k must be at least 1, got {top_k}.")
+    out_path = _check_out(out, "batch")
+    if attention and out_path is None:
+        raise InputError("--attention draws the attention map on the --out pictures; give --out FOLDER.")
+    net, name = load(model, device, text_weights)
+    return _run_batch(queries, net, name, dict(samples=samples, steps=steps, seed=seed), top_k, out_path,
+                      attention)
+
+
+def _run_batch(queries, net, name, opts, top_k, out_path, attention) -> Iterator[Detection]:
+    cache = _PromptCache(net)
+    for q in queries:
+        t0 = time.perf_counter()
+        try:
+            image = imageio.read_image(q.image)
+        except InputError as err:
+            log.warning("query %s: %s", q.id, err)
+            yield Detection(str(q.image), q.prompt, name, id=q.id, error=str(err))
+            continue
+        t_read_ms = (time.perf_counter() - t0) * 1e3
+        pred = _predict(net, cache, image, q.prompt, top_k=top_k, **opts)
+        grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
+        timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        det = Detection(str(q.image), q.prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
+                        id=q.id)
+        if out_path is not None:
+            target = out_path / f"{_safe_stem(q.id)}.png"
+            imageio.write_image(target, render_overlay(image, det, attention))
+            det.out_path = str(target)
+        yield det

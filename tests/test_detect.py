@@ -1,0 +1,316 @@
+"""`lgdkit detect` and its API, against a fake model with the real model's interface."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+import lgdkit
+from lgdkit import imageio
+from lgdkit.cli import main
+from lgdkit.detect import MAX_PROMPT_CHARS, Detection, detect, detect_batch, validate_prompt
+from lgdkit.errors import InputError, ModelFileError
+from lgdkit.imageio import VideoReader, VideoWriter
+
+
+class FakeModel:
+    """Finds the bright object by its moments; K noisy samples around it (plus one wrong, low-scored one).
+
+    Same interface as lgdkit's model: ``predict(image, prompt, samples, steps, seed, top_k, prompt_cache)``
+    -> ``.grasps [K, 6]`` sorted by score, ``.attention [H, W]``, ``.timing_ms``; ``encode_prompt``.
+    """
+
+    name = "fake"
+
+    def __init__(self, noise_px=3.0):
+        self.noise_px = noise_px
+        self.encoded, self.caches, self.shapes = [], [], []
+
+    def encode_prompt(self, prompt):
+        self.encoded.append(prompt)
+        return ("emb", prompt)
+
+    def predict(self, image, prompt, samples=None, steps=None, seed=0, top_k=None, prompt_cache=None):
+        assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+        self.caches.append(prompt_cache)
+        self.shapes.append(image.shape)
+        h, w = image.shape[:2]
+        k = samples or 8
+        rng = np.random.default_rng(None if seed is None else seed + len(prompt) + int(image.sum()) % 997)
+        mask = (image.max(axis=2) > 128).astype(np.uint8)
+        m = cv2.moments(mask, binaryImage=True)
+        if m["m00"] > 0:
+            cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        else:
+            cx, cy = w / 2, h / 2
+        g = np.zeros((k, 6), np.float32)
+        g[:, 0] = cx + rng.normal(0, self.noise_px, k)
+        g[:, 1] = cy + rng.normal(0, self.noise_px, k)
+        g[:, 2], g[:, 3], g[:, 4] = 30, 12, 0.2
+        g[:, 5] = np.sort(rng.uniform(0.6, 0.95, k))[::-1]
+        g[-1] = [w - cx, h - cy, 20, 10, -1.0, 0.1]
+        yy, xx = np.mgrid[0:h, 0:w]
+        att = np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * (0.1 * max(h, w)) ** 2)).astype(np.float32)
+        g = g[np.argsort(-g[:, 5])][:top_k]
+        return SimpleNamespace(grasps=g, attention=att, timing_ms={"model": 1.5})
+
+
+def scene(h=120, w=160, cx=100, cy=50):
+    img = np.full((h, w, 3), 40, np.uint8)
+    cv2.rectangle(img, (cx - 15, cy - 6), (cx + 15, cy + 6), (250, 220, 90), -1)
+    return img
+
+
+def save(path, rgb):
+    assert cv2.imwrite(str(path), rgb[:, :, ::-1])
+    return path
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    """lgdkit.load_model returns one FakeModel; ``fake.loads`` counts the loads."""
+    model = FakeModel()
+    model.loads = []
+
+    def load_model(name_or_path="default", device="cpu", text_weights=None):
+        model.loads.append((name_or_path, device))
+        return model
+
+    monkeypatch.setattr(lgdkit, "load_model", load_model)
+    return model
+
+
+def run_cli(capsys, *argv):
+    rc = main(["detect", *map(str, argv)])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def test_image_api_grasps_in_original_pixels(tmp_path):
+    path = save(tmp_path / "a.png", scene(cx=100, cy=50))
+    model = FakeModel(noise_px=0.5)
+    (det,) = list(detect(path, "  grasp the yellow box ", model=model, top_k=4))
+    assert isinstance(det, Detection) and det.prompt == "grasp the yellow box" and det.model == "fake"
+    assert det.grasps.shape == (4, 6) and det.grasps.dtype == np.float32
+    assert np.all(np.diff(det.grasps[:, 5]) <= 0)
+    assert abs(det.grasps[0, 0] - 100) < 3 and abs(det.grasps[0, 1] - 50) < 3
+    assert det.attention.shape == (120, 160)
+    d = det.to_json()
+    assert list(d) == ["source", "prompt", "model", "grasps", "timing_ms"]
+    assert list(d["grasps"][0]) == ["x", "y", "w", "h", "theta", "score"]
+    assert d["timing_ms"]["model"] == 1.5 and d["timing_ms"]["total"] >= d["timing_ms"]["read"]
+    json.dumps(d)
+
+
+def test_cli_json_and_table(tmp_path, capsys, fake):
+    path = save(tmp_path / "a.png", scene())
+    rc, out, err = run_cli(capsys, path, "grasp the box", "--json", "--top-k", "3", "--samples", "6")
+    assert rc == 0, err
+    (line,) = out.strip().splitlines()
+    d = json.loads(line)
+    assert d["source"] == str(path) and d["prompt"] == "grasp the box" and d["model"] == "default"
+    assert len(d["grasps"]) == 3
+    assert fake.loads == [("default", "cpu")]
+    rc, out, _ = run_cli(capsys, path, "grasp the box")
+    assert rc == 0
+    lines = out.strip().splitlines()
+    assert lines[0].startswith(str(path)) and '"grasp the box"' in lines[0]
+    assert lines[1].split() == ["#", "x", "y", "w", "h", "theta", "score"]
+    assert len(lines) == 2 + 8  # header, column names, the model's default number of samples
+    first = lines[2].split()
+    assert first[0] == "1" and abs(float(first[1]) - d["grasps"][0]["x"]) < 0.06
+
+
+def test_any_image_the_user_has(tmp_path, capsys, fake):
+    """Grey, RGBA, 16-bit and odd-sized images of several formats all reach the model as RGB uint8."""
+    img = scene(97, 211, cx=60, cy=40)
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    cv2.imwrite(str(tmp_path / "grey.jpg"), grey)
+    cv2.imwrite(str(tmp_path / "rgba.png"), np.dstack([img[:, :, ::-1], np.full(img.shape[:2], 255, np.uint8)]))
+    cv2.imwrite(str(tmp_path / "deep.tiff"), img[:, :, ::-1].astype(np.uint16) * 257)
+    save(tmp_path / "plain.bmp", img)
+    rc, out, err = run_cli(capsys, tmp_path, "grasp the box", "--json", "--top-k", "1")
+    assert rc == 0, err
+    rows = [json.loads(s) for s in out.strip().splitlines()]
+    assert [r["source"].rsplit("/", 1)[1] for r in rows] == ["deep.tiff", "grey.jpg", "plain.bmp", "rgba.png"]
+    assert fake.shapes == [(97, 211, 3)] * 4
+    for r in rows:
+        assert abs(r["grasps"][0]["x"] - 60) < 12 and abs(r["grasps"][0]["y"] - 40) < 12
+    # One model, one prompt encoding for the whole folder.
+    assert len(fake.loads) == 1 and fake.encoded == ["grasp the box"]
+
+
+def test_out_overlay_with_attention(tmp_path, capsys, fake):
+    path = save(tmp_path / "a.png", scene())
+    rc, _, err = run_cli(capsys, path, "grasp the box", "--out", tmp_path / "plain.png")
+    assert rc == 0, err
+    rc, _, err = run_cli(capsys, path, "grasp the box", "--out", tmp_path / "heat.png", "--attention")
+    assert rc == 0, err
+    plain, heat = imageio.read_image(tmp_path / "plain.png"), imageio.read_image(tmp_path / "heat.png")
+    assert plain.shape[1] == 160 and plain.shape[0] >= 120  # the caption goes below the picture
+    # The overlay differs from the input where the grasps are drawn, and the heat map tints the picture.
+    assert np.abs(plain[:120].astype(int) - scene()).sum() > 0
+    assert np.abs(heat[:120].astype(int) - plain[:120]).mean() > 5
+
+
+def test_folder_out_writes_one_overlay_per_image(tmp_path, capsys, fake):
+    src = tmp_path / "imgs"
+    src.mkdir()
+    save(src / "a.png", scene())
+    save(src / "a.jpg", scene(cx=50))
+    rc, out, err = run_cli(capsys, src, "grasp the box", "--json", "--out", tmp_path / "overlays")
+    assert rc == 0, err
+    assert sorted(p.name for p in (tmp_path / "overlays").iterdir()) == ["a_jpg.png", "a_png.png"]
+    assert all(json.loads(s)["out"].endswith(".png") for s in out.strip().splitlines())
+
+
+def write_moving_video(path, n=24, fps=12.0):
+    truth = []
+    with VideoWriter(path, fps) as vw:
+        for i in range(n):
+            cx, cy = 30 + 4 * i, 60 + 10 * math.sin(i / 4)
+            truth.append((cx, cy))
+            vw.write(scene(cx=int(round(cx)), cy=int(round(cy))))
+    return truth
+
+
+def test_video_stream_tracks_and_writes_annotated_video(tmp_path, capsys, fake):
+    video = tmp_path / "clip.mp4"
+    truth = write_moving_video(video)
+    fake.noise_px = 4.0
+    rc, out, err = run_cli(capsys, video, "grasp the box", "--json", "--out", tmp_path / "tracked.avi",
+                           "--top-k", "2")
+    assert rc == 0, err
+    rows = [json.loads(s) for s in out.strip().splitlines()]
+    assert [r["frame"] for r in rows] == list(range(24))
+    assert all(len(r["grasps"]) == 2 and r["fps"] > 0 for r in rows)
+    # The prompt is encoded once for the stream and its cache passed with every frame.
+    assert fake.encoded == ["grasp the box"] and fake.caches == [("emb", "grasp the box")] * 24
+    assert all(r["tracked"] is not None and r["track_status"] == "tracking" for r in rows[1:])
+    tracked = np.array([[r["tracked"]["x"], r["tracked"]["y"]] for r in rows])
+    raw = np.array([[r["grasps"][0]["x"], r["grasps"][0]["y"]] for r in rows])
+    err_trk = np.linalg.norm(tracked - truth, axis=1)[4:].mean()
+    err_raw = np.linalg.norm(raw - truth, axis=1)[4:].mean()
+    assert err_trk < err_raw
+    with VideoReader(tmp_path / "tracked.avi") as vr:
+        frames = list(vr)
+    assert len(frames) == 24 and frames[0].shape[1] == 160 and frames[0].shape[0] >= 120
+    # Table mode prints one line per frame with the frame rate.
+    rc, out, _ = run_cli(capsys, video, "grasp the box", "--max-frames", "5")
+    lines = out.strip().splitlines()
+    assert rc == 0 and len(lines) == 5 and lines[-1].startswith("frame     4") and "FPS" in lines[-1]
+
+
+def test_camera_stream(tmp_path, capsys, fake, monkeypatch):
+    video = tmp_path / "cam.avi"
+    write_moving_video(video, n=8)
+    monkeypatch.setattr(imageio, "_open_capture", lambda index: cv2.VideoCapture(str(video)))
+    rc, out, err = run_cli(capsys, "--camera", 0, "grasp the box", "--json", "--max-frames", 6)
+    assert rc == 0, err
+    rows = [json.loads(s) for s in out.strip().splitlines()]
+    assert len(rows) == 6 and rows[0]["source"] == "camera:0" and rows[-1]["tracked"] is not None
+
+
+def test_batch(tmp_path, capsys, fake):
+    data = tmp_path / "data"
+    (data / "imgs").mkdir(parents=True)
+    save(data / "imgs" / "a.png", scene(cx=100))
+    save(data / "imgs" / "b.png", scene(cx=40))
+    (data / "imgs" / "broken.png").write_bytes(b"\x89PNG not really")
+    lines = [{"image": "imgs/a.png", "prompt": "grasp the box", "id": "q1"},
+             {"image": str(data / "imgs" / "b.png"), "prompt": "grasp the box", "id": 7},
+             {"image": "imgs/b.png", "prompt": "take the cup"},
+             {"image": "imgs/broken.png", "prompt": "grasp the box", "id": "bad"}]
+    pairs = data / "pairs.jsonl"
+    pairs.write_text("\n".join(json.dumps(x) for x in lines) + "\n\n")
+    rc, out, err = run_cli(capsys, "--batch", pairs, "--json", "--out", tmp_path / "ov")
+    rows = [json.loads(s) for s in out.strip().splitlines()]
+    assert rc == 2  # one query failed; the others still ran
+    assert [r["id"] for r in rows] == ["q1", 7, 3, "bad"]
+    assert abs(rows[0]["grasps"][0]["x"] - 100) < 12 and abs(rows[1]["grasps"][0]["x"] - 40) < 12
+    assert "not an image" in rows[3]["error"] and "grasps" not in rows[3]
+    assert len(fake.loads) == 1 and fake.encoded == ["grasp the box", "take the cup"]
+    assert sorted(p.name for p in (tmp_path / "ov").iterdir()) == ["3.png", "7.png", "q1.png"]
+
+
+def test_depth(tmp_path, capsys, fake):
+    path = save(tmp_path / "a.png", scene())
+    depth = np.full((120, 160), 0.8, np.float32)
+    depth[:, 80:] = 0.55  # the box (x = 85..115) is nearer
+    np.save(tmp_path / "d.npy", depth)
+    rc, out, err = run_cli(capsys, path, "grasp the box", "--json", "--depth", tmp_path / "d.npy", "--top-k", "1")
+    assert rc == 0, err
+    assert json.loads(out)["grasps"][0]["depth_m"] == pytest.approx(0.55)
+    np.save(tmp_path / "small.npy", depth[:60])
+    rc, _, err = run_cli(capsys, path, "grasp the box", "--depth", tmp_path / "small.npy")
+    assert rc == 2 and "must match" in err
+
+
+def test_prompt_validation():
+    assert validate_prompt(" pick the cup ") == "pick the cup"
+    with pytest.raises(InputError, match="empty"):
+        validate_prompt("   ")
+    with pytest.raises(InputError, match=f"limit is {MAX_PROMPT_CHARS}"):
+        validate_prompt("a" * (MAX_PROMPT_CHARS + 1))
+    assert validate_prompt("a" * MAX_PROMPT_CHARS)
+
+
+def bad_inputs(tmp_path):
+    good = save(tmp_path / "good.png", scene())
+    (tmp_path / "empty.png").write_bytes(b"")
+    (tmp_path / "notes.png").write_text("not an image")
+    cv2.imwrite(str(tmp_path / "one.png"), np.zeros((1, 1, 3), np.uint8))
+    (tmp_path / "nothing").mkdir()
+    (tmp_path / "bad.jsonl").write_text('{"image": "good.png", "prompt": "x"}\n{oops\n')
+    return {
+        "missing": ([tmp_path / "missing.png", "grasp it"], "not found"),
+        "non-image": ([tmp_path / "notes.png", "grasp it"], "not an image"),
+        "zero-size": ([tmp_path / "empty.png", "grasp it"], "empty"),
+        "1x1": ([tmp_path / "one.png", "grasp it"], "1x1"),
+        "empty prompt": ([good, ""], "prompt is empty"),
+        "10k prompt": ([good, "x" * 10_000], "limit is 1000"),
+        "no prompt": ([good], "give a SOURCE and a PROMPT"),
+        "empty folder": ([tmp_path / "nothing", "grasp it"], "holds no images"),
+        "camera": (["--camera", 97, "grasp it"], "camera 97 does not open"),
+        "out type": ([good, "grasp it", "--out", tmp_path / "o.mp4"], "picture path"),
+        "attention without out": ([good, "grasp it", "--attention"], "give --out"),
+        "bad batch line": (["--batch", tmp_path / "bad.jsonl"], "bad.jsonl:2: not valid JSON"),
+        "top-k": ([good, "grasp it", "--top-k", 0], "at least 1"),
+    }
+
+
+def test_bad_input_is_one_line_exit_2_before_loading_the_model(tmp_path, capsys, fake):
+    for case, (argv, words) in bad_inputs(tmp_path).items():
+        rc, out, err = run_cli(capsys, *argv)
+        assert rc == 2, case
+        assert err.count("\n") == 1 and words in err and "Traceback" not in err, (case, err)
+        assert out == ""
+    assert fake.loads == []  # every input was checked before the model was loaded
+
+
+def test_model_errors_propagate(tmp_path, capsys, monkeypatch):
+    path = save(tmp_path / "a.png", scene())
+
+    def broken(name_or_path="default", device="cpu", text_weights=None):
+        raise ModelFileError(f"{name_or_path} is not an lgdkit checkpoint (no config.json).")
+
+    monkeypatch.setattr(lgdkit, "load_model", broken)
+    rc, _, err = run_cli(capsys, path, "grasp it", "--model", tmp_path / "junk")
+    assert rc == 2 and "not an lgdkit checkpoint" in err and err.count("\n") == 1
+
+
+def test_cuda_request_without_gpu(tmp_path, capsys, fake):
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA GPU; the no-GPU message cannot be shown")
+    rc, _, err = run_cli(capsys, save(tmp_path / "a.png", scene()), "grasp it", "--device", "cuda")
+    assert rc == 2 and "no CUDA GPU" in err
+
+
+def test_api_batch_and_missing_image(tmp_path):
+    (tmp_path / "p.jsonl").write_text(json.dumps({"image": "nope.png", "prompt": "grasp", "id": 1}) + "\n")
+    with pytest.raises(InputError, match="p.jsonl:1: image not found"):
+        detect_batch(tmp_path / "p.jsonl", model=FakeModel())

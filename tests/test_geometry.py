@@ -28,11 +28,16 @@ def overlapping_pair(draw):
     return a, b
 
 
-def raster_iou(a: np.ndarray, b: np.ndarray, px_per_unit: int = 8) -> float:
-    """Independent reference: fill both rectangles with cv2.fillPoly on a fine grid and count pixels."""
+def raster_iou(a: np.ndarray, b: np.ndarray, grid_px: int = 1200) -> float:
+    """Independent reference: fill both rectangles with cv2.fillPoly on a fine grid and count pixels.
+
+    The grid spans the pair's bounding box with ``grid_px`` pixels on its longer side, so small rectangles
+    are rasterised as finely as large ones.
+    """
     ca, cb = geo.grasp_corners(a), geo.grasp_corners(b)
-    lo = np.minimum(ca.min(axis=0), cb.min(axis=0)) - 1
-    hi = np.maximum(ca.max(axis=0), cb.max(axis=0)) + 1
+    lo = np.minimum(ca.min(axis=0), cb.min(axis=0)) - 0.5
+    hi = np.maximum(ca.max(axis=0), cb.max(axis=0)) + 0.5
+    px_per_unit = grid_px / (hi - lo).max()
     shape = tuple(np.ceil((hi - lo)[::-1] * px_per_unit).astype(int) + 1)
     shift = 8
     masks = []

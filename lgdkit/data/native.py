@@ -256,7 +256,7 @@ def _check_scene_record(rec: dict) -> str | None:
         parts = o.get("parts")
         if not isinstance(parts, list) or not all(isinstance(p, str) for p in parts):
             return f"objects[{k}].parts must be a list of names"
-        if len(parts) >= SEG_NO_PART:
+        if len(parts) > SEG_NO_PART:
             return f"objects[{k}] has {len(parts)} parts; the segmentation holds at most {SEG_NO_PART}"
         pose = o.get("pose")
         if not isinstance(pose, list) or len(pose) != 7 or not all(_is_num(v) for v in pose):

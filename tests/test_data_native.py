@@ -157,3 +157,45 @@ def test_writer_rejects_bad_samples(tmp_path):
     with NativeWriter(tmp_path / "ds", INFO) as w, pytest.raises(ValueError, match="object_id 7"):
         w.write_scene(scene, rgb, depth, seg, samples)
     assert len(NativeDataset(tmp_path / "ds")) == 0
+
+
+CHILD = """
+import sys
+sys.path.insert(0, {tests!r})
+from test_data_native import INFO, make_scene
+from lgdkit.data.native import NativeWriter
+with NativeWriter({root!r}, INFO) as w:
+    for k in range(100000):
+        if f"s{{k:04d}}" not in w.done_scene_ids():
+            w.write_scene(*make_scene(k)[:5])
+"""
+
+
+def test_sigkill_mid_run_then_resume(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = tmp_path / "ds"
+    code = CHILD.format(tests=str(Path(__file__).parent), root=str(root))
+    for round_ in range(2):  # kill twice at arbitrary moments, at least 3 new scenes in
+        before = len(NativeDataset(root).scenes) if round_ else 0
+        child = subprocess.Popen([sys.executable, "-c", code])
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            time.sleep(0.02)
+            scenes = root / SCENES_FILE
+            if scenes.exists() and scenes.read_bytes().count(b"\n") >= before + 3:
+                break
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+        ds = NativeDataset(root)  # whatever the kill left, the reader sees whole scenes only
+        assert len(ds.scenes) >= before + 3 and len(ds) == 2 * len(ds.scenes)
+    with NativeWriter(root, INFO) as w:  # resume cleans up any half-written tail
+        n = len(w.done_scene_ids())
+        w.write_scene(*make_scene(n)[:5])
+    ds = NativeDataset(root)
+    assert ds.validate() == {"scenes": n + 1, "samples": 2 * (n + 1)}
+    assert sorted(ds.scenes) == [f"s{k:04d}" for k in range(n + 1)]

@@ -113,10 +113,11 @@ class SceneSpec:
         return cls(
             style=d["style"],
             objects=[ObjectSpec(**{**o, "xy_m": tuple(o["xy_m"])}) for o in d["objects"]],
-            table=TableSpec(**d["table"]),
+            table=TableSpec(**{**d["table"], "rgb": tuple(d["table"]["rgb"])}),
             background_rgb=tuple(d["background_rgb"]),
             background_texture=d.get("background_texture"),
-            light=LightSpec(**d["light"]),
+            light=LightSpec(**{**d["light"], "direction": tuple(d["light"]["direction"]),
+                               "color": tuple(d["light"]["color"])}),
             looks=LooksSpec(**d["looks"]),
         )
 

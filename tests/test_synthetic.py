@@ -1,0 +1,128 @@
+"""The synthetic data engine (lgdkit.data.synthetic): labels vs masks, prompts, determinism, resumption."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lgdkit.data.native import NativeDataset, decode_seg, read_seg
+from lgdkit.data.synthetic import GENERATOR_VERSION, generate_dataset
+from lgdkit.scene import CATEGORIES, HELDOUT_TEMPLATES, TEMPLATES, SceneSpec, default_split, label_grasps
+from lgdkit.scene.prompts import resolve_reference
+
+SEED = 3
+
+
+def _files(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "info.json"}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "ref"
+    summary = generate_dataset(out, 4, seed=SEED, workers=1, progress=False)
+    assert summary["scenes_written"] == 4 and summary["samples_total"] >= 6
+    return out
+
+
+def test_info_json_records_version_seed_split_and_heldout_templates(reference):
+    info = json.loads((reference / "info.json").read_text())
+    assert info["generator_version"] == GENERATOR_VERSION and info["seed"] == SEED
+    assert info["image_size"] == 224 and info["style"] == "randomized"
+    assert info["category_split"] == default_split()
+    assert info["heldout_templates"] == sorted(HELDOUT_TEMPLATES)
+    assert set(info["templates"]) == set(TEMPLATES) | set(HELDOUT_TEMPLATES)
+
+
+def test_labels_lie_on_the_target_part_and_prompts_name_one_object(reference):
+    ds = NativeDataset(reference)
+    ds.validate()
+    split = default_split()
+    assert len(ds) >= 6
+    for i in range(len(ds)):
+        s = ds[i]
+        scene = ds.scenes[s.scene_id]
+        spec = SceneSpec.from_dict(scene["spec"])
+        assert resolve_reference(s.prompt, spec, s.target.category) == [s.target.object_id], s.prompt
+        assert s.split == ("base" if s.target.category in split["base"] else "new")
+        assert s.target.part in CATEGORIES[s.target.category].parts
+        assert 3 <= len(s.grasps) <= 50
+        mask = ds.target_mask(s)
+        ix, iy = np.floor(s.grasps[:, 0]).astype(int), np.floor(s.grasps[:, 1]).astype(int)
+        assert mask[iy, ix].all(), "a ground-truth centre outside the target part"
+        if s.extra["level"] == "object":
+            assert s.target.part == CATEGORIES[s.target.category].grasp_part
+
+
+def test_contacts_found_on_rendered_masks_are_on_the_part_boundary(reference):
+    ds = NativeDataset(reference)
+    checked = 0
+    for i in range(min(len(ds), 6)):
+        s = ds[i]
+        obj, _ = decode_seg(read_seg(s.seg))
+        part = ds.target_mask(s)
+        lab = label_grasps(part, obj == s.target.object_id, obj < 0, np.random.default_rng(i))
+        pad = np.pad(part, 1)
+        for c in lab.contacts.reshape(-1, 2):
+            ix, iy = int(np.floor(c[0])), int(np.floor(c[1]))
+            win = pad[iy:iy + 3, ix:ix + 3]  # 3x3 neighbourhood of the contact pixel
+            assert win.any() and not win.all(), "a contact away from the part boundary"
+            checked += 1
+    assert checked >= 20
+
+
+def test_same_dataset_with_two_workers_and_after_resuming(reference, tmp_path):
+    out = tmp_path / "two"
+    first = generate_dataset(out, 2, seed=SEED, workers=2, progress=False)
+    assert first["scenes_written"] == 2
+    before = {p: (out / p).stat().st_mtime_ns for p in _files(out) if p.startswith("images/")}
+    second = generate_dataset(out, 4, seed=SEED, workers=2, progress=False)
+    assert second["scenes_written"] == 2 and second["scenes_total"] == 4
+    assert {p: (out / p).stat().st_mtime_ns for p in before} == before  # the first scenes are untouched
+    assert _files(out) == _files(reference)  # byte-identical: images, depth, seg, both index files
+    again = generate_dataset(out, 4, seed=SEED, workers=1, progress=False)
+    assert again["scenes_written"] == 0
+
+
+def test_a_killed_run_resumes_into_the_same_dataset(reference, tmp_path):
+    out = tmp_path / "killed"
+    code = (f"from lgdkit.data.synthetic import generate_dataset; "
+            f"generate_dataset({str(out)!r}, 200, seed={SEED}, workers=1, progress=False)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    scenes = out / "scenes.jsonl"
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and (not scenes.exists() or scenes.read_bytes().count(b"\n") < 1):
+            time.sleep(0.05)
+        time.sleep(0.15)  # usually mid-way through a later scene
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    n_done = scenes.read_bytes().count(b"\n")
+    assert 1 <= n_done < 200
+    NativeDataset(out)  # readable as it was left
+    generate_dataset(out, max(n_done, 4), seed=SEED, workers=1, progress=False)
+    ds = NativeDataset(out)
+    ds.validate()
+    ref = {json.loads(line)["scene_id"]: line for line in (reference / "scenes.jsonl").read_text().splitlines()}
+    got = {json.loads(line)["scene_id"]: line for line in scenes.read_text().splitlines()}
+    assert set(ref) <= set(got)
+    for sid, line in ref.items():
+        assert got[sid] == line
+
+
+def test_split_restricts_targets_to_unseen_categories(tmp_path):
+    summary = generate_dataset(tmp_path / "new", 2, seed=1, workers=1, split="new", style="plain",
+                               progress=False)
+    ds = NativeDataset(tmp_path / "new")
+    assert summary["samples_total"] == len(ds) >= 1
+    new = set(default_split()["new"])
+    assert all(ds[i].split == "new" and ds[i].target.category in new for i in range(len(ds)))

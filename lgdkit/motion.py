@@ -307,25 +307,42 @@ class Kinematics:
         return pose_matrix(st[4], st[5])
 
     def ik(self, T_base_tcp: np.ndarray, q_seed) -> np.ndarray:
-        """Joint angles reaching ``T_base_tcp`` from near ``q_seed``; ``UnreachableError`` if none is found."""
+        """Joint angles reaching ``T_base_tcp`` from near ``q_seed``; ``UnreachableError`` if none is found.
+
+        Tries pybullet's plain solver from the seed, then its null-space variant (joint limits, rest pose =
+        seed) refined by plain rounds; a solution must lie within the joint limits.
+        """
         target_pos = list(map(float, T_base_tcp[:3, 3]))
         target_orn = list(map(float, matrix_to_quaternion(T_base_tcp[:3, :3])))
         lo, hi = self.limits.position_min_rad, self.limits.position_max_rad
-        q = np.clip(np.asarray(q_seed, dtype=np.float64), lo, hi)
+        seed = np.clip(np.asarray(q_seed, dtype=np.float64), lo, hi)
+        n_mov = len(self._movable)
+        lower, upper, rest = np.full(n_mov, -10.0), np.full(n_mov, 10.0), np.zeros(n_mov)
+        lower[self._arm_slots], upper[self._arm_slots], rest[self._arm_slots] = lo, hi, seed
         best_err = np.inf
-        for _ in range(8):
-            self._set(q)
-            sol = self.client.calculateInverseKinematics(self.body, self.tcp, target_pos, target_orn,
-                                                         maxNumIterations=200, residualThreshold=1e-7)
-            q = np.clip(np.asarray(sol, dtype=np.float64)[self._arm_slots], lo, hi)
-            T = self.fk(q)
-            pos_err = float(np.linalg.norm(T[:3, 3] - T_base_tcp[:3, 3]))
-            rot_err = rotation_error_rad(T, T_base_tcp)
-            err = pos_err + 0.1 * rot_err
-            if err < best_err:
-                best_err = err
-            if pos_err <= self.position_tol_m and rot_err <= self.rotation_tol_rad:
-                return q
+        for strategy in ("plain", "nullspace"):
+            q = seed.copy()
+            for k in range(6):
+                self._set(q)
+                kwargs = {}
+                if strategy == "nullspace" and k == 0:
+                    kwargs = dict(lowerLimits=lower.tolist(), upperLimits=upper.tolist(),
+                                  jointRanges=(upper - lower).tolist(), restPoses=rest.tolist())
+                sol = self.client.calculateInverseKinematics(self.body, self.tcp, target_pos, target_orn,
+                                                             maxNumIterations=200, residualThreshold=1e-7,
+                                                             **kwargs)
+                q = np.asarray(sol, dtype=np.float64)[self._arm_slots]
+                T = self.fk(q)
+                pos_err = float(np.linalg.norm(T[:3, 3] - T_base_tcp[:3, 3]))
+                rot_err = rotation_error_rad(T, T_base_tcp)
+                inside = self.limits.contains(q)
+                if inside:
+                    best_err = min(best_err, pos_err + 0.1 * rot_err)
+                if pos_err <= self.position_tol_m and rot_err <= self.rotation_tol_rad:
+                    if inside:
+                        return q
+                    break
         p = ", ".join(f"{v:.3f}" for v in T_base_tcp[:3, 3])
+        detail = f"best error {best_err * 1000:.1f} mm" if np.isfinite(best_err) else "joint limits"
         raise UnreachableError(f"No joint configuration reaches the tool pose at ({p}) m in the base frame "
-                               f"(best error {best_err * 1000:.1f} mm).")
+                               f"({detail}).")

@@ -1,0 +1,347 @@
+"""Calibration in simulation: a pybullet iiwa moves a ChArUco board (or a flange camera) through generated,
+well-spread, reachable poses; the board is a textured mesh quad (a ``GEOM_BOX`` texture would only show a
+mirrored sub-tile of it).
+
+The scene is its own ``BulletClient`` (DIRECT): the KUKA iiwa of ``pybullet_data`` (flange = the last link's
+frame), IK from pybullet, the robot teleported to each IK solution (the robot reports the flange pose by
+forward kinematics, as a real controller does). The camera model is the one used everywhere in lgdkit:
+``fy = (H/2) / tan(fov_y/2)``, OpenGL camera -> OpenCV camera by ``diag(1, -1, -1)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lgdkit.calibration.board import BoardSpec, board_corners_m, make_board_image
+from lgdkit.calibration.detect import project_points
+from lgdkit.calibration.handeye import check_mode
+from lgdkit.calibration.pipeline import calibrate_views, collect_views
+from lgdkit.calibration.result import CalibrationResult
+from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
+from lgdkit.errors import UnreachableError
+
+log = logging.getLogger(__name__)
+
+SIM_ROBOT_PROFILE = "iiwa_sim"
+IIWA_URDF = "kuka_iiwa/model.urdf"
+IIWA_FLANGE_LINK = 6
+IIWA_HOME_Q = (0.0, 0.6, 0.0, -1.2, 0.0, 1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SimCamera:
+    """The simulated camera (pinhole, no distortion), rendered by TinyRenderer."""
+
+    width: int = 640
+    """Image width, pixels."""
+    height: int = 480
+    """Image height, pixels."""
+    fov_y_deg: float = 50.0
+    """Vertical field of view, degrees."""
+    near_m: float = 0.05
+    """Near clipping plane, metres."""
+    far_m: float = 5.0
+    """Far clipping plane, metres."""
+    supersample: int = 2
+    """Render at this many times the size and area-average down: anti-aliased edges, as a real sensor
+    integrates light over each pixel (TinyRenderer samples one point per pixel)."""
+
+    @property
+    def K(self) -> np.ndarray:
+        """True intrinsics of the delivered image (OpenCV pixel centres).
+
+        TinyRenderer puts the principal point at (W/2, H/2 - 1) of its own raster (measured: a board rendered
+        at a known pose reprojects with zero mean offset); area-averaging by ``s`` maps raster x to
+        (x + 0.5)/s - 0.5.
+        """
+        s = self.supersample
+        f = (self.height / 2.0) / np.tan(np.radians(self.fov_y_deg) / 2.0)
+        cx = (s * self.width / 2.0 + 0.5) / s - 0.5
+        cy = (s * self.height / 2.0 - 1.0 + 0.5) / s - 0.5
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+
+
+@contextlib.contextmanager
+def _quiet_c_stdout():
+    """Silence C-level stdout (pybullet prints ``argv[0]=`` on connect), which would corrupt ``--json`` output."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, ValueError, OSError):  # pytest capture or no real stdout: nothing to protect
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            try:
+                yield
+            finally:
+                with contextlib.suppress(Exception):
+                    ctypes.CDLL(None).fflush(None)  # flush C buffers while they still point at /dev/null
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+def _rot(axis, deg: float) -> np.ndarray:
+    a = np.asarray(axis, np.float64)
+    return cv2.Rodrigues(a / np.linalg.norm(a) * np.radians(deg))[0]
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """``T_base_camera`` (OpenCV axes: z forward, y down) for a camera at ``eye`` looking at ``target``."""
+    eye, target = np.asarray(eye, np.float64), np.asarray(target, np.float64)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, np.float64))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_T(np.stack([x, y, z], axis=1), eye)
+
+
+def default_truth(mode: str, spec: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of the simulated setup: where the camera and the board really are (see handeye's docstring)."""
+    check_mode(mode)
+    w, h = spec.size_m
+    board_centre = make_T(np.eye(3), [-w / 2, -h / 2, 0.0])  # board frame relative to its centre
+    if mode == "eye-to-hand":
+        # A fixed camera in front of the robot, looking back at its workspace; the board on a 6 cm stand-off
+        # plate on the flange (clear of the last link's housing), printed side out along the flange z (board
+        # z points back into the flange), a little off-centre.
+        X = look_at([1.30, 0.30, 0.95], [0.55, 0.0, 0.50])
+        Y = make_T(_rot([1, 0, 0], 180) @ _rot([0, 0, 1], 8), [0.012, -0.008, 0.060]) @ board_centre
+    else:
+        # A camera on the flange, offset from the tool axis and looking along it; the board flat on the floor.
+        X = make_T(_rot([0, 0, 1], 90) @ _rot([1, 0, 0], -6), [0.065, 0.010, 0.030])
+        Y = make_T(_rot([1, 0, 0], 180) @ _rot([0, 0, 1], 15), [0.60, 0.05, 0.001]) @ board_centre
+    return X, Y
+
+
+class SimCalibrationScene:
+    """A pybullet calibration rig (:class:`~lgdkit.calibration.pipeline.CalibrationRig`): robot, board, camera.
+
+    ``X`` / ``Y``: the true camera and board transforms (:func:`default_truth` when omitted). ``floor``: draw a
+    grey floor behind the board (a realistic background; rendering it costs about 2x the time).
+    """
+
+    robot_profile = SIM_ROBOT_PROFILE
+
+    def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
+                 X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
+                 floor: bool = True):
+        import pybullet as p
+        import pybullet_data
+        from pybullet_utils.bullet_client import BulletClient
+
+        check_mode(mode)
+        self.mode, self.spec, self.camera = mode, spec, camera
+        X0, Y0 = default_truth(mode, spec)
+        self.X = X0 if X is None else np.asarray(X, np.float64)
+        self.Y = Y0 if Y is None else np.asarray(Y, np.float64)
+        self._p = p
+        self._tmp = Path(tempfile.mkdtemp(prefix="lgdkit_calib_"))
+        with _quiet_c_stdout():
+            self.client = BulletClient(p.DIRECT)
+        c = self.client
+        c.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.robot = c.loadURDF(IIWA_URDF, [0, 0, 0], useFixedBase=True)
+        self.joints = [j for j in range(c.getNumJoints(self.robot))
+                       if c.getJointInfo(self.robot, j)[2] == p.JOINT_REVOLUTE]
+        info = [c.getJointInfo(self.robot, j) for j in self.joints]
+        self.q_lower = np.array([i[8] for i in info])
+        self.q_upper = np.array([i[9] for i in info])
+        self._set_q(IIWA_HOME_Q)
+        if floor:
+            vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.005], rgbaColor=[0.55, 0.55, 0.5, 1])
+            c.createMultiBody(baseMass=0, baseVisualShapeIndex=vis, basePosition=[0, 0, -0.006])
+        self.board_body = self._make_board_body(texture_px_per_mm)
+        self._place_board()
+
+    # -- scene ---------------------------------------------------------------------------------------------
+    def _make_board_body(self, px_per_mm: float) -> int:
+        """A textured quad in the board frame (the printed board with its margin), visible from -z."""
+        c, p, spec = self.client, self._p, self.spec
+        tex_path = self._tmp / "board.png"
+        cv2.imwrite(str(tex_path), cv2.cvtColor(make_board_image(spec, px_per_mm), cv2.COLOR_GRAY2BGR))
+        w, h = spec.size_m
+        m = spec.margin_m
+        corners = [(-m, -m), (w + m, -m), (w + m, h + m), (-m, h + m)]
+        uvs = [(0, 1), (1, 1), (1, 0), (0, 0)]  # image top-left = board (-m, -m); texture v runs upwards
+        obj = self._tmp / "board.obj"
+        with obj.open("w") as f:
+            f.writelines(f"v {x:.6f} {y:.6f} 0\n" for x, y in corners)
+            f.writelines(f"vt {u} {v}\n" for u, v in uvs)
+            f.write("vn 0 0 -1\n")
+            # Wound to face -z (the camera side of the board frame); TinyRenderer culls back faces.
+            f.write("f 1/1/1 3/3/1 2/2/1\nf 1/1/1 4/4/1 3/3/1\n")
+        vis = c.createVisualShape(p.GEOM_MESH, fileName=str(obj), meshScale=[1, 1, 1])
+        body = c.createMultiBody(baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis)
+        c.changeVisualShape(body, -1, textureUniqueId=c.loadTexture(str(tex_path)), rgbaColor=[1, 1, 1, 1])
+        return body
+
+    def _set_q(self, q) -> None:
+        for j, v in zip(self.joints, q):
+            self.client.resetJointState(self.robot, j, float(v))
+
+    def _place_board(self) -> None:
+        T = self.flange_pose() @ self.Y if self.mode == "eye-to-hand" else self.Y
+        self.client.resetBasePositionAndOrientation(self.board_body, T[:3, 3].tolist(),
+                                                    R_to_quat_xyzw(T[:3, :3]).tolist())
+
+    def T_base_camera(self) -> np.ndarray:
+        """True camera pose now."""
+        return self.X if self.mode == "eye-to-hand" else self.flange_pose() @ self.X
+
+    # -- rig interface ---------------------------------------------------------------------------------------
+    def flange_pose(self) -> np.ndarray:
+        st = self.client.getLinkState(self.robot, IIWA_FLANGE_LINK, computeForwardKinematics=True)
+        return make_T(quat_xyzw_to_R(st[5]), st[4])
+
+    def solve_ik(self, T_base_flange: np.ndarray, pos_tol_m: float = 1e-4, rot_tol_deg: float = 0.02):
+        """Joint positions reaching ``T_base_flange`` within tolerance and joint limits, or None."""
+        pos = T_base_flange[:3, 3].tolist()
+        orn = R_to_quat_xyzw(T_base_flange[:3, :3]).tolist()
+        for seed in (IIWA_HOME_Q, None):
+            if seed is not None:
+                self._set_q(seed)
+            for _ in range(6):
+                q = self.client.calculateInverseKinematics(self.robot, IIWA_FLANGE_LINK, pos, orn,
+                                                           maxNumIterations=200, residualThreshold=1e-7)
+                q = np.asarray(q[: len(self.joints)])
+                self._set_q(q)
+                dt, dr = transform_error(self.flange_pose(), T_base_flange)
+                if dt < pos_tol_m * 1e3 and dr < rot_tol_deg:
+                    if np.all(q >= self.q_lower) and np.all(q <= self.q_upper):
+                        return q
+                    break
+        return None
+
+    def move_to(self, T_base_flange: np.ndarray) -> None:
+        q = self.solve_ik(np.asarray(T_base_flange, np.float64))
+        if q is None:
+            raise UnreachableError("The sim robot cannot reach this calibration pose.")
+        self._set_q(q)
+        self._place_board()
+
+    def capture(self) -> np.ndarray:
+        cam, p = self.camera, self._p
+        s = cam.supersample
+        T_gl = self.T_base_camera() @ np.diag([1.0, -1.0, -1.0, 1.0])
+        view = np.linalg.inv(T_gl).T.reshape(-1).tolist()
+        proj = self.client.computeProjectionMatrixFOV(cam.fov_y_deg, cam.width / cam.height, cam.near_m, cam.far_m)
+        _, _, rgba, _, _ = self.client.getCameraImage(
+            cam.width * s, cam.height * s, view, proj, renderer=p.ER_TINY_RENDERER, shadow=0,
+            lightAmbientCoeff=0.8, lightDiffuseCoeff=0.25, lightSpecularCoeff=0.0,
+            flags=p.ER_NO_SEGMENTATION_MASK)
+        rgb = np.asarray(rgba, np.uint8).reshape(cam.height * s, cam.width * s, 4)[..., :3]
+        if s > 1:
+            rgb = cv2.resize(rgb, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+        return np.ascontiguousarray(rgb)
+
+    def close(self) -> None:
+        if getattr(self, "client", None) is not None:
+            self.client.disconnect()
+            self.client = None
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def generate_targets(scene: SimCalibrationScene, n_views: int, seed: int = 0, distance_m=(0.45, 0.70),
+                     tilt_deg=(15.0, 40.0), roll_deg: float = 35.0, image_margin_px: float = 15.0,
+                     candidates_per_view: int = 6) -> list[np.ndarray]:
+    """``n_views`` flange poses that show the whole board to the camera from well-spread viewpoints.
+
+    Board poses in the camera are sampled (distance, position in the image, tilt about a random in-plane axis,
+    roll about the normal); those whose board leaves the image or the robot cannot reach are dropped; then a
+    greedy farthest-point pick over (rotation, image position, distance) keeps the most spread-out ones.
+    """
+    rng = np.random.default_rng(seed)
+    spec, cam = scene.spec, scene.camera
+    K = cam.K
+    corners = board_corners_m(spec)
+    w, h = spec.size_m
+    outline = np.array([[-spec.margin_m, -spec.margin_m, 0], [w + spec.margin_m, -spec.margin_m, 0],
+                        [w + spec.margin_m, h + spec.margin_m, 0], [-spec.margin_m, h + spec.margin_m, 0]])
+    centre = np.array([w / 2, h / 2, 0.0])
+    want = n_views * candidates_per_view
+    cands, feats = [], []
+    attempts = 0
+    while len(cands) < want and attempts < want * 20:
+        attempts += 1
+        d = rng.uniform(*distance_m)
+        u = rng.uniform(0.3, 0.7) * cam.width
+        v = rng.uniform(0.3, 0.7) * cam.height
+        ray = np.linalg.solve(K, [u, v, 1.0])
+        ray /= np.linalg.norm(ray)
+        phi = rng.uniform(0, 2 * np.pi)
+        R = _rot(ray, rng.uniform(-roll_deg, roll_deg)) @ _rot([np.cos(phi), np.sin(phi), 0.0],
+                                                                rng.uniform(*tilt_deg))
+        T_cb = make_T(R, d * ray - R @ centre)
+        px = project_points(T_cb, outline, K, np.zeros(5))
+        if (px.min(axis=0) < image_margin_px).any() or (px[:, 0] > cam.width - image_margin_px).any() \
+                or (px[:, 1] > cam.height - image_margin_px).any():
+            continue
+        if (T_cb[:3, :3] @ np.array([0, 0, 1.0]))[2] < 0.3 or (T_cb[:3, :3] @ corners.T + T_cb[:3, 3:])[2].min() <= 0:
+            continue  # the printed side must face the camera
+        if scene.mode == "eye-to-hand":
+            T_bf = scene.X @ T_cb @ inv_T(scene.Y)
+        else:
+            T_bf = scene.Y @ inv_T(T_cb) @ inv_T(scene.X)
+        if scene.solve_ik(T_bf) is None:
+            continue
+        cands.append(T_bf)
+        rvec = cv2.Rodrigues(R)[0].ravel()
+        feats.append(np.concatenate([np.degrees(rvec) / 20.0, [u / cam.width * 3, v / cam.height * 3, d / 0.1]]))
+    if len(cands) < n_views:
+        raise UnreachableError(f"Only {len(cands)} reachable calibration poses were found for {n_views} views; "
+                               "move the camera or the board closer to the robot.")
+    feats = np.stack(feats)
+    picked = [0]
+    dmin = np.linalg.norm(feats - feats[0], axis=1)
+    while len(picked) < n_views:
+        k = int(np.argmax(dmin))
+        picked.append(k)
+        dmin = np.minimum(dmin, np.linalg.norm(feats - feats[k], axis=1))
+    return [cands[k] for k in picked]
+
+
+def error_vs_truth(result: CalibrationResult, X_true: np.ndarray, K_true: np.ndarray) -> dict:
+    """How far the calibration is from the simulator's ground truth."""
+    dt, dr = transform_error(result.T, X_true)
+    dK = np.abs(np.asarray(result.K) - K_true)
+    return {"translation_mm": dt, "rotation_deg": dr, "transform": result.transform_name,
+            "fx_px": float(dK[0, 0]), "fy_px": float(dK[1, 1]), "cx_px": float(dK[0, 2]), "cy_px": float(dK[1, 2])}
+
+
+def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int = 0,
+                        spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
+                        known_intrinsics: bool = False, floor: bool = True,
+                        **calib_kwargs) -> tuple[CalibrationResult, dict]:
+    """Calibrate the simulated setup end to end; returns (result, error_vs_truth).
+
+    ``known_intrinsics``: use the simulator's true K instead of calibrating it from the same views.
+    ``calib_kwargs`` go to :func:`~lgdkit.calibration.pipeline.calibrate_views`.
+    """
+    with SimCalibrationScene(mode, spec, camera, floor=floor) as scene:
+        targets = generate_targets(scene, n_views, seed=seed)
+        views, skipped = collect_views(scene, targets)
+        K = camera.K if known_intrinsics else None
+        result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, skipped=skipped, **calib_kwargs)
+        return result, error_vs_truth(result, scene.X, camera.K)

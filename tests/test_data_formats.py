@@ -51,6 +51,7 @@ def make_grasp_anything(root, with_split=True):
     if with_split:
         dump(root / "split" / "test" / "unseen.obj", ["aa_1"])
         dump(root / "split" / "test" / "seen.obj", ["aa_0", "bb_0"])
+        dump(root / "split" / "train" / "seen.obj", ["aa_0"])
 
 
 def test_grasp_anything(tmp_path):
@@ -73,6 +74,12 @@ def test_grasp_anything(tmp_path):
     assert ds.index_of("bb_0") == 2
     with pytest.raises(InputError, match="no sample with id"):
         ds.index_of("zz_0")
+    train = open_dataset(root, subset="train")
+    assert [train.sample_id(i) for i in range(len(train))] == ["aa_0"]
+    test = open_dataset(root, subset="test")
+    assert len(test) == 3 and test[1].split == "new"
+    with pytest.raises(DataFormatError, match="no split folder 'val'"):
+        open_dataset(root, subset="val")
 
 
 def test_grasp_anything_pp_with_base_images_beside_it(tmp_path):

@@ -14,8 +14,10 @@ Grasp-Anything++ adds, in its own directory (its images and scene descriptions c
     grasp_label_positive/<scene>_<obj>_<part>.pt  as above ("positive_grasp/" also read)
     part_mask/<scene>_<obj>_<part>.npy            uint8 {0, 1} part mask (optional)
 
-Splits: ``split/**/unseen*.obj`` (or ``.pkl``) under the dataset directory, pickled lists of object keys
-``"<scene>_<obj>"``, mark samples "new" (unseen category); everything else is "base". Every pickle goes
+Splits: pickled lists of object keys ``"<scene>_<obj>"`` under a split directory (``split_dir``, by default
+``split/`` in the dataset directory, as in the official code's ``split/grasp-anything++/test/unseen.obj``):
+keys in ``unseen*`` files are "new" (unseen category), everything else "base". ``subset="train"`` (or any
+folder name under the split directory) keeps only the keys listed in that folder's files. Every pickle goes
 through the restricted unpickler and every ``.pt`` through ``torch.load(weights_only=True)``.
 """
 
@@ -63,19 +65,32 @@ def _load_grasps(path: Path) -> np.ndarray:
     return g[valid_grasps(g)]
 
 
-def _load_unseen_keys(root: Path) -> set[str]:
-    keys: set[str] = set()
-    split_dir = root / "split"
-    if not split_dir.is_dir():
-        return keys
-    for path in sorted(split_dir.rglob("unseen*")):
-        if path.suffix not in (".obj", ".pkl"):
+def _load_key_lists(split_dir: Path | None, pattern: str) -> set[str] | None:
+    """Union of the pickled key lists ``split_dir/**/<pattern>`` (.obj or .pkl); None when there are none."""
+    if split_dir is None or not split_dir.is_dir():
+        return None
+    keys, found = set(), False
+    for path in sorted(split_dir.glob(f"**/{pattern}")):
+        if not path.is_file() or path.suffix not in (".obj", ".pkl"):
             continue
         obj = load_pickle_restricted(path)
         if not isinstance(obj, (list, tuple)) or not all(isinstance(k, str) for k in obj):
             raise DataFormatError(f"{path} must hold a list of object keys '<scene>_<obj>'.")
         keys.update(obj)
-    return keys
+        found = True
+    return keys if found else None
+
+
+def _split_keys(dirs, subset: str | None) -> tuple[set[str], set[str] | None]:
+    """(unseen object keys, keys of ``subset`` or None for all) from the first existing split directory."""
+    split_dir = next((d for d in dirs if d is not None and d.is_dir()), None)
+    if subset is not None:
+        if split_dir is None or not (split_dir / subset).is_dir():
+            raise DataFormatError(f"no split folder '{subset}' (with pickled key lists) under "
+                                  f"{split_dir or 'split/'}.")
+        split_dir = split_dir / subset
+        return _load_key_lists(split_dir, "unseen*") or set(), _load_key_lists(split_dir, "*") or set()
+    return _load_key_lists(split_dir, "unseen*") or set(), None
 
 
 def _read_description(desc_dir: Path, scene: str) -> tuple[str, list[str]]:
@@ -91,12 +106,13 @@ def _read_description(desc_dir: Path, scene: str) -> tuple[str, list[str]]:
 
 class GraspAnythingDataset(SampleReader):
     """Grasp-Anything: one sample per ``grasp_label_positive/<scene>_<obj>.pt``; the prompt is the object's
-    name from the scene description (the base set has no instructions), ``target.category`` the same."""
+    name from the scene description (the base set has no instructions), ``target.category`` the same.
+    ``split_dir`` / ``subset``: see the module docstring."""
 
     format_name = "grasp-anything"
     _KEY_RE = re.compile(r"^(?P<scene>.+)_(?P<obj>\d+)$")
 
-    def __init__(self, root):
+    def __init__(self, root, split_dir=None, subset: str | None = None):
         self.root = Path(root).absolute()
         if not self.root.is_dir():
             raise InputError(f"dataset directory {self.root} does not exist.")
@@ -106,12 +122,12 @@ class GraspAnythingDataset(SampleReader):
         if self.label_dir is None or self.desc_dir is None or not self.image_dir.is_dir():
             raise DataFormatError(f"{self.root} is not a Grasp-Anything directory (needs {IMAGE_DIR}/, "
                                   f"{' or '.join(DESCRIPTION_DIRS)}/ and {' or '.join(LABEL_DIRS)}/).")
+        self._unseen, only = _split_keys([Path(split_dir) if split_dir else None, self.root / "split"], subset)
         self._keys = []
         for path in sorted(self.label_dir.glob("*.pt")):
             m = self._KEY_RE.match(path.stem)
-            if m:
+            if m and (only is None or path.stem in only):
                 self._keys.append((path.stem, m["scene"], int(m["obj"])))
-        self._unseen = _load_unseen_keys(self.root)
 
     def __len__(self) -> int:
         return len(self._keys)
@@ -144,12 +160,13 @@ class GraspAnythingPPDataset(SampleReader):
     positive label file. ``images_root`` is the base Grasp-Anything directory (with ``image/`` and the scene
     descriptions); by default the dataset directory itself, else a sibling directory that has them.
     ``target.part`` is read from the instruction ("... by its <part>"), None when it names none.
+    ``split_dir`` / ``subset``: see the module docstring.
     """
 
     format_name = "grasp-anything++"
     _KEY_RE = re.compile(r"^(?P<scene>.+)_(?P<obj>\d+)_(?P<part>\d+)$")
 
-    def __init__(self, root, images_root=None):
+    def __init__(self, root, images_root=None, split_dir=None, subset: str | None = None):
         self.root = Path(root).absolute()
         if not self.root.is_dir():
             raise InputError(f"dataset directory {self.root} does not exist.")
@@ -161,12 +178,14 @@ class GraspAnythingPPDataset(SampleReader):
         self.images_root = self._find_images_root(images_root)
         self.image_dir = self.images_root / IMAGE_DIR
         self.desc_dir = _find_dir(self.images_root, DESCRIPTION_DIRS)
+        self._unseen, only = _split_keys(
+            [Path(split_dir) if split_dir else None, self.root / "split", self.images_root / "split"], subset)
         self._keys = []
         for path in sorted(self.instruction_dir.glob("*.pkl")):
             m = self._KEY_RE.match(path.stem)
-            if m and (self.label_dir / f"{path.stem}.pt").is_file():
+            if (m and (self.label_dir / f"{path.stem}.pt").is_file()
+                    and (only is None or f"{m['scene']}_{m['obj']}" in only)):
                 self._keys.append((path.stem, m["scene"], int(m["obj"]), int(m["part"])))
-        self._unseen = _load_unseen_keys(self.root) | _load_unseen_keys(self.images_root)
 
     def _find_images_root(self, images_root) -> Path:
         def usable(d: Path) -> bool:

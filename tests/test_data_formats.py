@@ -51,7 +51,7 @@ def make_grasp_anything(root, with_split=True):
     if with_split:
         dump(root / "split" / "test" / "unseen.obj", ["aa_1"])
         dump(root / "split" / "test" / "seen.obj", ["aa_0", "bb_0"])
-        dump(root / "split" / "train" / "seen.obj", ["aa_0"])
+        dump(root / "split" / "grasp-anything" / "train" / "seen.obj", ["aa_0"])  # deeper, as officially
 
 
 def test_grasp_anything(tmp_path):

@@ -85,10 +85,13 @@ def _split_keys(dirs, subset: str | None) -> tuple[set[str], set[str] | None]:
     """(unseen object keys, keys of ``subset`` or None for all) from the first existing split directory."""
     split_dir = next((d for d in dirs if d is not None and d.is_dir()), None)
     if subset is not None:
-        if split_dir is None or not (split_dir / subset).is_dir():
+        # split/<subset>/ or deeper, e.g. the official split/grasp-anything++/test/
+        found = None if split_dir is None else next(
+            (d for d in sorted(split_dir.glob(f"**/{subset}")) if d.is_dir()), None)
+        if found is None:
             raise DataFormatError(f"no split folder '{subset}' (with pickled key lists) under "
                                   f"{split_dir or 'split/'}.")
-        split_dir = split_dir / subset
+        split_dir = found
         return _load_key_lists(split_dir, "unseen*") or set(), _load_key_lists(split_dir, "*") or set()
     return _load_key_lists(split_dir, "unseen*") or set(), None
 

@@ -16,8 +16,8 @@ Grasp-Anything++ adds, in its own directory (its images and scene descriptions c
 
 Splits: pickled lists of object keys ``"<scene>_<obj>"`` under a split directory (``split_dir``, by default
 ``split/`` in the dataset directory, as in the official code's ``split/grasp-anything++/test/unseen.obj``):
-keys in ``unseen*`` files are "new" (unseen category), everything else "base". ``subset="train"`` (or any
-folder name under the split directory) keeps only the keys listed in that folder's files. Every pickle goes
+keys in ``unseen*`` files are "new" (unseen category), everything else "base". ``subset="train"`` (or "test": the
+first folder of that name at any depth under the split directory) keeps only the keys listed there. Every pickle goes
 through the restricted unpickler and every ``.pt`` through ``torch.load(weights_only=True)``.
 """
 

@@ -320,8 +320,12 @@ class NativeWriter:
             self._done.add(rec.get("scene_id"))
         self._counts["scenes"] = len(self._done)
         kept, dropped = [], 0
-        for raw in _split_lines(self._manifest_path.read_bytes())[0]:
-            rec = json.loads(raw)
+        for lineno, raw in enumerate(_split_lines(self._manifest_path.read_bytes())[0], start=1):
+            try:
+                rec = json.loads(raw)
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                raise DataFormatError(f"{self._manifest_path}: line {lineno} is not valid JSON; cannot "
+                                      "resume (validate the dataset, or start a new one).") from None
             if rec.get("scene_id") not in self._done:
                 dropped += 1
                 continue

@@ -21,6 +21,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--warmup-steps", type=int, default=200)
+    p.add_argument("--ema-decay", type=float, default=0.999)
     p.add_argument("--val-data", default=None, help="validation dataset (default: 5%% of the training scenes)")
     p.add_argument("--val-every", type=int, default=1000)
     p.add_argument("--ckpt-every", type=int, default=500)
@@ -53,7 +55,8 @@ def run(args) -> int:
 
     opts = TrainOptions(data=args.data, out=args.out, preset=args.preset, model_overrides=parse_overrides(args.set),
                         format=args.format, val_data=args.val_data, epochs=args.epochs, max_steps=args.max_steps,
-                        batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_every=args.val_every,
+                        batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                        warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, val_every=args.val_every,
                         ckpt_every=args.ckpt_every, resume=args.resume, empty_prompt=args.empty_prompt,
                         text_weights=args.text_weights, device=args.device, threads=args.threads,
                         progress=not args.quiet)

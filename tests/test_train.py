@@ -1,0 +1,86 @@
+"""Training: overfit, resume after a kill (same weights as an uninterrupted run), 2-process torchrun."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from blocks_dataset import make_blocks_dataset
+from safetensors.torch import load_file
+
+from lgdkit.errors import InputError
+from lgdkit.evaluate import evaluate
+from lgdkit.train import TrainOptions, train
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+
+
+@pytest.fixture(scope="module")
+def blocks(tmp_path_factory):
+    return make_blocks_dataset(tmp_path_factory.mktemp("blocks") / "data", scenes=4)
+
+
+def _opts(data, out, **kw):
+    base = dict(data=data, out=str(out), preset="tiny", batch_size=8, lr=2e-3, warmup_steps=20, val_every=10**9,
+                ckpt_every=10**9, progress=False, ema_decay=0.99, threads=1)
+    base.update(kw)
+    return TrainOptions(**base)
+
+
+def test_overfit_tiny_model_reaches_full_success(blocks, tmp_path):
+    summary = train(_opts(blocks, tmp_path / "run", max_steps=500, val_data=blocks, val_every=500))
+    assert summary["step"] == 500
+    res = evaluate(str(tmp_path / "run"), blocks, show_progress=False)
+    assert res["seen"] == 1.0 and res["unseen"] == 1.0 and res["wrong_object_rate"] == 0.0
+    lines = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
+    assert any("val" in x for x in lines) and lines[0]["loss"] > lines[-2]["loss"]
+
+
+def test_refuses_to_overwrite_a_run_without_resume(blocks, tmp_path):
+    train(_opts(blocks, tmp_path / "run", max_steps=2))
+    with pytest.raises(InputError):
+        train(_opts(blocks, tmp_path / "run", max_steps=2))
+
+
+def test_resume_after_kill_matches_uninterrupted_run(blocks, tmp_path):
+    steps = 80
+    train(_opts(blocks, tmp_path / "ref", max_steps=steps, ckpt_every=5))
+    ref = load_file(str(tmp_path / "ref/checkpoint/model.safetensors"))
+
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "lgdkit", "--quiet", "train", "--data", blocks, "--out", str(run), "--preset", "tiny",
+           "--batch-size", "8", "--lr", "2e-3", "--max-steps", str(steps), "--ckpt-every", "5", "--threads", "1",
+           "--val-every", "1000000000", "--set", "dropout=0"]
+    # the CLI uses the same defaults as _opts except warm-up/EMA: pass them through a resume of the same options
+    proc = subprocess.Popen(cmd + ["--warmup-steps", "20", "--ema-decay", "0.99"], env=ENV)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (run / "checkpoint/train_state.pt").exists():
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    state = torch.load(run / "checkpoint/train_state.pt", weights_only=True)
+    assert 0 < state["step"] < steps  # killed mid-run
+    train(_opts(blocks, run, max_steps=steps, ckpt_every=5, resume=True))
+    got = load_file(str(run / "checkpoint/model.safetensors"))
+    assert set(got) == set(ref)
+    for k in ref:
+        torch.testing.assert_close(got[k], ref[k], atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes(blocks, tmp_path):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port", "29517", "-m",
+           "lgdkit", "--quiet", "train", "--data", blocks, "--out", str(tmp_path / "ddp"), "--preset", "tiny",
+           "--batch-size", "4", "--max-steps", "3", "--threads", "1", "--json"]
+    out = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads([x for x in out.stdout.splitlines() if x.startswith("{")][0])
+    assert summary["world_size"] == 2 and summary["step"] == 3
+    assert (tmp_path / "ddp/checkpoint/model.safetensors").exists()

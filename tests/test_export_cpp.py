@@ -1,0 +1,154 @@
+"""The C++ runner (export/lgd_runner.cpp): built with cmake against the torch wheel's libtorch, it must print
+the grasps Python gets from the same TorchScript artifact on the same image, in `lgdkit detect --json` form.
+
+A scripted stand-in with the export's exact signature plays the artifact here:
+``forward(image: Tensor[H, W, 3] uint8, prompt: str, seed: int = 0) -> Tensor[K, 6]``.
+"""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lgdkit
+from lgdkit.detect import Detection
+from lgdkit.imageio import read_image
+
+torch = pytest.importorskip("torch")
+
+pytestmark = pytest.mark.slow  # compiling against libtorch takes 20-40 s on two cores
+
+EXPORT_DIR = Path(__file__).resolve().parents[1] / "export"
+COMPILERS = ("c++", "g++", "clang++")
+
+
+class StandIn(torch.nn.Module):
+    """Deterministic grasps from the image's size and mean colour, the prompt's length and the seed."""
+
+    def forward(self, image: torch.Tensor, prompt: str, seed: int = 0) -> torch.Tensor:
+        h = float(image.shape[0])
+        w = float(image.shape[1])
+        mean = image.to(torch.float32).mean(dim=(0, 1)) / 255.0
+        k = torch.arange(5, dtype=torch.float32)
+        n = float(len(prompt))
+        x = w * (0.1 + 0.17 * k) + 7.0 * mean[0] + 0.013 * float(seed)
+        y = h * (0.2 + 0.11 * k) + 3.0 * mean[1]
+        gw = 10.0 + 0.37 * n + k
+        gh = 5.0 + 2.0 * mean[2] + 0.0 * k
+        theta = torch.remainder(0.3 * k + 0.01 * n + 0.001 * float(seed) + math.pi / 2, math.pi) - math.pi / 2
+        score = (0.5 + mean.sum() / 6.0) / (1.0 + k)
+        return torch.stack([x, y, gw, gh, theta, score], dim=1)
+
+
+@pytest.fixture(scope="session")
+def runner(tmp_path_factory) -> Path:
+    """Configure and build export/ once per test session, in the session's tmp folder."""
+    if shutil.which("cmake") is None:
+        pytest.skip("cmake is not installed: the C++ runner cannot be built here")
+    if not any(shutil.which(c) for c in COMPILERS):
+        pytest.skip("no C++ compiler (c++, g++ or clang++) is installed: the C++ runner cannot be built here")
+    build = tmp_path_factory.mktemp("lgd_runner_build")
+    gen = ["-G", "Ninja"] if shutil.which("ninja") else []
+    env = dict(os.environ, CMAKE_BUILD_PARALLEL_LEVEL="2")
+    steps = [
+        ["cmake", "-S", str(EXPORT_DIR), "-B", str(build), *gen, "-DCMAKE_BUILD_TYPE=Release",
+         f"-DPython3_EXECUTABLE={sys.executable}"],
+        ["cmake", "--build", str(build)],
+    ]
+    for cmd in steps:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+        if res.returncode != 0:
+            pytest.fail(f"{' '.join(cmd)} failed:\n{(res.stdout + res.stderr)[-4000:]}")
+    exe = build / "lgd_runner"
+    assert exe.is_file()
+    return exe
+
+
+@pytest.fixture(scope="module")
+def artifact(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("artifact") / "standin.ts"
+    torch.jit.save(torch.jit.script(StandIn()), str(path), _extra_files={
+        "config.json": json.dumps({"image_size": 224, "stand_in": True}),
+        "lgdkit_version.txt": lgdkit.__version__,
+    })
+    return path
+
+
+def write_pnm(path: Path, img: np.ndarray, maxval: int = 255) -> Path:
+    """Binary PPM (P6, [H, W, 3]) or PGM (P5, [H, W]); 16-bit samples big-endian."""
+    magic = b"P6" if img.ndim == 3 else b"P5"
+    data = img.astype(">u2" if maxval > 255 else np.uint8).tobytes()
+    path.write_bytes(magic + f"\n# lgdkit test\n{img.shape[1]} {img.shape[0]}\n{maxval}\n".encode() + data)
+    return path
+
+
+def python_json(artifact: Path, image_path: Path, prompt: str, seed: int, top_k: int | None) -> dict:
+    """What lgdkit prints for the artifact, run from Python on the image as lgdkit reads it."""
+    module = torch.jit.load(str(artifact))
+    image = torch.from_numpy(read_image(image_path))
+    grasps = module(image, prompt, seed).numpy()[:top_k]
+    return Detection(str(image_path), prompt, str(artifact), grasps).to_json()
+
+
+def run_runner(exe: Path, *args) -> subprocess.CompletedProcess:
+    return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("case", ["rgb8", "grey16"])
+def test_runner_prints_what_python_gets(runner, artifact, tmp_path, case):
+    rng = np.random.default_rng(5)
+    if case == "rgb8":
+        img = write_pnm(tmp_path / "scene.ppm", rng.integers(0, 256, (31, 45, 3)))
+        prompt, seed, top_k = "grasp the mug by its handle", 3, None
+    else:
+        img = write_pnm(tmp_path / "scene.pgm", rng.integers(0, 65536, (40, 27)), maxval=65535)
+        prompt, seed, top_k = 'greif den Becher – am "Henkel"', 0, 2
+    extra = [] if top_k is None else ["--top-k", top_k]
+    res = run_runner(runner, artifact, img, prompt, "--seed", seed, "--threads", 1, *extra)
+    assert res.returncode == 0, res.stderr
+    (line,) = res.stdout.strip().splitlines()
+    got = json.loads(line)
+    want = python_json(artifact, img, prompt, seed, top_k)
+    assert list(got) == ["source", "prompt", "model", "grasps", "timing_ms"]
+    assert {k: got[k] for k in ("source", "prompt", "model")} == {k: want[k] for k in ("source", "prompt", "model")}
+    assert len(got["grasps"]) == (5 if top_k is None else top_k)
+    assert got["grasps"] == want["grasps"]  # the same float32 values
+    # ... printed as lgdkit prints them (Python's json.dumps of the same objects).
+    assert json.dumps(want["grasps"], separators=(", ", ": ")) in line
+    assert json.dumps(want["prompt"]) in line
+    assert set(got["timing_ms"]) == {"read", "load", "forward", "total"}
+    # The seed reaches the model: another seed, other grasps.
+    other = json.loads(run_runner(runner, artifact, img, prompt, "--seed", seed + 1, "--threads", 1).stdout)
+    assert other["grasps"][0]["x"] != got["grasps"][0]["x"]
+
+
+def test_runner_user_errors(runner, artifact, tmp_path):
+    img = write_pnm(tmp_path / "a.ppm", np.full((8, 8, 3), 100))
+    plain = tmp_path / "plain.ts"
+    torch.jit.save(torch.jit.script(StandIn()), str(plain))  # no lgdkit extra files
+    (tmp_path / "junk.ts").write_bytes(b"\x00not a zip archive" * 10)
+    (tmp_path / "notes.ppm").write_text("hello")
+    one = write_pnm(tmp_path / "one.ppm", np.zeros((1, 1, 3)))
+    cases = [
+        ((tmp_path / "missing.ts", img, "grasp it"), "model file not found"),
+        ((plain, img, "grasp it"), "is not an lgdkit export"),
+        ((tmp_path / "junk.ts", img, "grasp it"), "is not a TorchScript file"),
+        ((artifact, tmp_path / "missing.ppm", "grasp it"), "image file not found"),
+        ((artifact, tmp_path / "notes.ppm", "grasp it"), "PPM"),
+        ((artifact, one, "grasp it"), "1x1"),
+        ((artifact, img, "   "), "prompt is empty"),
+        ((artifact, img, "x" * 10_000), "limit is 1000"),
+        ((artifact, img), "usage"),
+        ((artifact, img, "grasp it", "--seed", "abc"), "integer"),
+    ]
+    for args, words in cases:
+        res = run_runner(runner, *args)
+        assert res.returncode == 2, (args, res.stderr)
+        assert res.stderr.count("\n") == 1 and words in res.stderr, (args, res.stderr)
+        assert res.stdout == ""

@@ -181,20 +181,31 @@ class _PromptCache:
 
     def __init__(self, model):
         self.model, self._cache = model, {}
+        self.last_encode_ms: float | None = None
+        """How long the last ``get`` spent encoding (None: it was cached)."""
 
     def get(self, prompt: str):
+        self.last_encode_ms = None
         if prompt in self._cache:
             self._cache[prompt] = self._cache.pop(prompt)  # most recent last
         else:
             if len(self._cache) >= _PROMPT_CACHE_SIZE:
                 self._cache.pop(next(iter(self._cache)))
+            t0 = time.perf_counter()
             self._cache[prompt] = self.model.encode_prompt(prompt)
+            self.last_encode_ms = (time.perf_counter() - t0) * 1e3
         return self._cache[prompt]
 
 
 def _predict(model, cache: _PromptCache, image, prompt, samples, steps, seed, top_k):
-    return model.predict(image, prompt, samples=samples, steps=steps, seed=seed, top_k=top_k,
-                         prompt_cache=cache.get(prompt))
+    """(prediction, timing_ms): the model's own timings, plus ``prompt_encode`` when the prompt was new."""
+    prompt_cache = cache.get(prompt)
+    pred = model.predict(image, prompt, samples=samples, steps=steps, seed=seed, top_k=top_k,
+                         prompt_cache=prompt_cache)
+    timing = dict(getattr(pred, "timing_ms", {}) or {})
+    if cache.last_encode_ms is not None:
+        timing["prompt_encode"] = cache.last_encode_ms
+    return pred, timing
 
 
 def _attention_for(pred, hw: tuple[int, int]) -> np.ndarray | None:
@@ -302,9 +313,9 @@ def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_
     with src:
         for source_name, (t_read_ms, image) in _timed(src):
             t0 = time.perf_counter()
-            pred = _predict(net, cache, image, prompt, top_k=top_k, **opts)
+            pred, model_ms = _predict(net, cache, image, prompt, top_k=top_k, **opts)
             grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
-            timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+            timing = {"read": t_read_ms, **model_ms}
             timing["total"] = t_read_ms + (time.perf_counter() - t0) * 1e3
             det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]))
             if depth_map is not None:
@@ -350,7 +361,7 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                     break
                 t0 = time.perf_counter()
                 # The tracker chooses among all samples; --top-k only trims what is reported.
-                pred = _predict(net, cache, frame, prompt, top_k=None, **opts)
+                pred, model_ms = _predict(net, cache, frame, prompt, top_k=None, **opts)
                 grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
                 # Video time comes from the file's frame rate; a camera's from the wall clock.
                 t_s = i / src.fps if src.kind == "video" else t0 - t_start
@@ -359,7 +370,7 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                 dt = now - t0 + t_read_ms / 1e3
                 ema_dt = dt if ema_dt is None else 0.9 * ema_dt + 0.1 * dt
                 fps = 1.0 / ema_dt if ema_dt > 0 else math.inf
-                timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+                timing = {"read": t_read_ms, **model_ms}
                 timing["total"] = dt * 1e3
                 det = Detection(src.name, prompt, name, grasps[:top_k], timing,
                                 _attention_for(pred, frame.shape[:2]), frame=i, tracked=tracked,
@@ -470,9 +481,9 @@ def _run_batch(queries, net, name, opts, top_k, out_path, attention) -> Iterator
             yield Detection(str(q.image), q.prompt, name, id=q.id, error=str(err))
             continue
         t_read_ms = (time.perf_counter() - t0) * 1e3
-        pred = _predict(net, cache, image, q.prompt, top_k=top_k, **opts)
+        pred, model_ms = _predict(net, cache, image, q.prompt, top_k=top_k, **opts)
         grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
-        timing = {"read": t_read_ms, **dict(getattr(pred, "timing_ms", {}) or {})}
+        timing = {"read": t_read_ms, **model_ms}
         timing["total"] = (time.perf_counter() - t0) * 1e3
         det = Detection(str(q.image), q.prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
                         id=q.id)

@@ -314,3 +314,26 @@ def test_api_batch_and_missing_image(tmp_path):
     (tmp_path / "p.jsonl").write_text(json.dumps({"image": "nope.png", "prompt": "grasp", "id": 1}) + "\n")
     with pytest.raises(InputError, match="p.jsonl:1: image not found"):
         detect_batch(tmp_path / "p.jsonl", model=FakeModel())
+
+
+def test_with_the_real_model_class(tmp_path, capsys):
+    """The same paths with lgdkit's own model (tiny preset, untrained): a checkpoint dir, then a stream."""
+    from lgdkit.model.config import make_config
+    from lgdkit.model.io import write_model_dir
+    from lgdkit.model.lgd import LGD
+
+    ckpt = write_model_dir(LGD(make_config("tiny")), tmp_path / "tiny")
+    path = save(tmp_path / "a.png", scene(77, 131))
+    rc, out, err = run_cli(capsys, path, "grasp the box", "--model", ckpt, "--json", "--top-k", "3",
+                           "--samples", "4", "--steps", "2", "--out", tmp_path / "o.png", "--attention")
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d["model"] == str(ckpt) and len(d["grasps"]) == 3 and "prompt_encode" in d["timing_ms"]
+    assert all(math.isfinite(v) for g in d["grasps"] for v in g.values())
+    assert imageio.read_image(tmp_path / "o.png").shape[1] == 131
+    video = tmp_path / "clip.avi"
+    write_moving_video(video, n=3)
+    model = lgdkit.load_model(str(ckpt))
+    dets = list(detect(video, "grasp the box", model=model, samples=4, steps=2))
+    assert [d.frame for d in dets] == [0, 1, 2] and all(d.tracked is not None for d in dets)
+    assert dets[0].attention.shape == (120, 160)

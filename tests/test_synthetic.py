@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lgdkit.data.native import NativeDataset, decode_seg, read_seg
-from lgdkit.data.synthetic import GENERATOR_VERSION, generate_dataset
+from lgdkit.data.synthetic import GENERATOR_VERSION, SynthConfig, generate_dataset
 from lgdkit.scene import CATEGORIES, HELDOUT_TEMPLATES, TEMPLATES, SceneSpec, default_split, label_grasps
 from lgdkit.scene.prompts import resolve_reference
 
@@ -53,7 +53,7 @@ def test_labels_lie_on_the_target_part_and_prompts_name_one_object(reference):
         assert resolve_reference(s.prompt, spec, s.target.category) == [s.target.object_id], s.prompt
         assert s.split == ("base" if s.target.category in split["base"] else "new")
         assert s.target.part in CATEGORIES[s.target.category].parts
-        assert 3 <= len(s.grasps) <= 50
+        assert SynthConfig().min_grasps <= len(s.grasps) <= 50
         mask = ds.target_mask(s)
         ix, iy = np.floor(s.grasps[:, 0]).astype(int), np.floor(s.grasps[:, 1]).astype(int)
         assert mask[iy, ix].all(), "a ground-truth centre outside the target part"

@@ -49,7 +49,7 @@ class SynthConfig:
     prompts_per_scene: int = 4
     part_prompt_prob: float = 0.5
     heldout_prob: float = 0.1
-    min_grasps: int = 3
+    min_grasps: int = 2
     min_part_px: int = 25
     jaw_m: float = 0.02
     margin_m: float = 0.008
@@ -71,11 +71,12 @@ def _label_config(cfg: SynthConfig, px_per_m: float):
                        max_open_px=cfg.max_open_m * px_per_m)
 
 
-def make_scene(client, seed: int, index: int, cfg: SynthConfig) -> dict:
+def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = False) -> dict:
     """Generate scene ``index`` of a dataset with ``seed``: returns the writer's inputs.
 
     ``{"scene": dict, "rgb": uint8 [H, W, 3], "depth": float32 [H, W], "seg": uint16 [H, W],
-    "samples": [dict]}``; deterministic for (seed, index, cfg).
+    "samples": [dict]}``; deterministic for (seed, index, cfg). With ``keep`` the scene stays built in
+    ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``.
     """
     from lgdkit.scene import CATEGORIES, build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
     from lgdkit.scene.camera import apply_looks
@@ -149,7 +150,52 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig) -> dict:
         "objects": objects,
         "spec": spec.to_dict(),
     }
-    return {"scene": scene, "rgb": rgb, "depth": depth_noisy, "seg": seg, "samples": samples}
+    out = {"scene": scene, "rgb": rgb, "depth": depth_noisy, "seg": seg, "samples": samples}
+    if keep:
+        out.update(built=built, camera=camera, depth_clean=depth)
+    return out
+
+
+def measure_lift_rate(scenes: int, seed: int = 0, grasps_per_sample: int = 3, config: SynthConfig | None = None,
+                      gripper=None) -> dict:
+    """Execute the best ``grasps_per_sample`` labels of every sample of ``scenes`` generated scenes with a
+    free-floating two-finger gripper (``lgdkit.scene.gripper.lift_test``); the scene is restored between
+    trials. Returns {"trials", "lifted", "lift_rate", "per_level": {...}, "per_category": {...}}.
+    """
+    from lgdkit.scene import default_split
+    from lgdkit.scene.gripper import lift_test
+
+    cfg = config or SynthConfig()
+    if not cfg.category_split:
+        cfg = SynthConfig(**{**asdict(cfg), "category_split": default_split()})
+    client = _make_client()
+    trials = lifted = 0
+    per_level: dict[str, list[int]] = {}
+    per_cat: dict[str, list[int]] = {}
+    try:
+        for i in range(scenes):
+            res = make_scene(client, seed, i, cfg, keep=True)
+            state = client.saveState()
+            for s in res["samples"]:
+                for g in s["grasps"][:grasps_per_sample]:
+                    ok = lift_test(client, res["built"], res["camera"], res["depth_clean"], g,
+                                   s["target"]["object_id"], gripper)
+                    client.restoreState(state)
+                    trials += 1
+                    lifted += ok
+                    for d, key in ((per_level, s["level"]), (per_cat, s["target"]["category"])):
+                        d.setdefault(key, [0, 0])
+                        d[key][0] += ok
+                        d[key][1] += 1
+            client.removeState(state)
+    finally:
+        client.disconnect()
+
+    def rates(d):
+        return {k: round(a / n, 3) for k, (a, n) in sorted(d.items())}
+
+    return {"trials": trials, "lifted": lifted, "lift_rate": round(lifted / max(trials, 1), 3),
+            "per_level": rates(per_level), "per_category": rates(per_cat)}
 
 
 # One pybullet client per worker process (created by the pool initializer, never in the parent).

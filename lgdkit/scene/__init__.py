@@ -3,7 +3,7 @@
 Always pass an explicit client: ``BulletClient(pybullet.DIRECT)`` from ``pybullet_utils.bullet_client``.
 
 World frame: z up, table top at ``spec.table.top_z`` (0.0 m by default), workspace centred on the origin
-(objects within +-0.15 m). Camera frames are OpenCV (x right, y down, z forward); pixel coordinates are
+(objects within +-0.13 m). Camera frames are OpenCV (x right, y down, z forward); pixel coordinates are
 continuous (pixel (i, j) covers [i, i+1] x [j, j+1]), as in ``lgdkit.geometry``.
 
 Library (``objects``)::
@@ -48,6 +48,12 @@ Grasp labels (``grasps``)::
 
     label_grasps(part_mask, object_mask, free_mask, rng, LabelConfig(...)) -> GraspLabels(grasps float32
         [N,5] (x, y, w, h, theta_rad), score [N] (T~), contacts [N,2,2], cos_alpha [N,2], ...)
+
+Physical check (``gripper``)::
+
+    lift_test(client, built, camera, depth, grasp [5], target_object_id, GripperConfig()) -> bool
+        free-floating two-finger gripper: open to w, descend top-down, close (force limit), lift 10 cm
+    grasp_to_world(grasp, camera, depth) -> (centre [3], closing axis [3], width_m)
 """
 
 from lgdkit.scene.builder import (

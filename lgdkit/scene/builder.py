@@ -15,12 +15,14 @@ import numpy as np
 from lgdkit.errors import InputError
 from lgdkit.scene import colors
 from lgdkit.scene._math import rpy_to_quat
-from lgdkit.scene.objects import CATEGORIES, footprint_radius, half_height, make_parts
+from lgdkit.scene.objects import CATEGORIES, footprint_half_xy, half_height, make_parts
 from lgdkit.scene.textures import load_texture, sample_texture_name
 
 STYLES = ("randomized", "plain")
 # Objects are placed inside this square (half side, metres) around the workspace centre.
-WORKSPACE_HALF_M = 0.15
+WORKSPACE_HALF_M = 0.13
+# Free space kept between neighbouring objects' footprints (m).
+PLACEMENT_GAP_M = 0.01
 # Spawn objects this far above their rest height, so they drop only a little.
 DROP_HEIGHT_M = 0.004
 # A size word is used only when the instances' scales differ by at least this ratio.
@@ -170,6 +172,20 @@ def _sample_looks(rng: np.random.Generator, style: str) -> tuple[LightSpec, Look
     return light, looks
 
 
+def _rects_overlap(a, b) -> bool:
+    """Separating-axis test of two rectangles (centre xy, yaw, (half x, half y))."""
+    axes, corners = [], []
+    for c, yaw, (hx, hy) in (a, b):
+        u, v = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+        axes += [u, v]
+        corners.append(np.array([c + sx * hx * u + sy * hy * v for sx in (-1, 1) for sy in (-1, 1)]))
+    for ax in axes:
+        pa, pb = corners[0] @ ax, corners[1] @ ax
+        if pa.max() < pb.min() or pb.max() < pa.min():
+            return False
+    return True
+
+
 def sample_scene_spec(
     rng: np.random.Generator,
     n_objects: tuple[int, int] = (1, 8),
@@ -212,25 +228,30 @@ def sample_scene_spec(
     randomized = style == "randomized"
 
     objects: list[ObjectSpec] = []
-    placed: list[tuple[np.ndarray, float]] = []
+    placed: list[tuple] = []  # footprint rectangles (centre, yaw, half sizes) of the objects placed so far
     for cat, scale, col in zip(cats, scales, cols):
         seed = int(rng.integers(2**31))
         spec = CATEGORIES[cat]
-        radius = 0.05 * scale if spec.mesh else footprint_radius(make_parts(cat, seed, scale))
+        if spec.mesh:
+            half = tuple(h * scale for h in spec.mesh_half_xy_m)
+        else:
+            half = footprint_half_xy(make_parts(cat, seed, scale))
+        half = (half[0] + PLACEMENT_GAP_M / 2, half[1] + PLACEMENT_GAP_M / 2)
         for _ in range(40):
             xy = rng.uniform(-WORKSPACE_HALF_M, WORKSPACE_HALF_M, size=2)
-            if all(np.linalg.norm(xy - q) >= radius + r + 0.006 for q, r in placed):
+            yaw = float(rng.uniform(-np.pi, np.pi))
+            if not any(_rects_overlap((xy, yaw, half), other) for other in placed):
                 break
         else:
             continue  # no room: the scene gets fewer objects
-        placed.append((xy, radius))
+        placed.append((xy, yaw, half))
         accent = None
         if len(spec.parts) > 1 and spec.mesh is None and rng.random() < 0.35:
             accent = str(rng.choice([c for c in ACCENT_COLORS if c != col]))
         texture = sample_texture_name(rng, "grey", allow_data=False) if randomized and rng.random() < 0.6 else None
         objects.append(ObjectSpec(
             id=len(objects), category=cat, color=col, scale=scale, shape_seed=seed,
-            xy_m=(float(xy[0]), float(xy[1])), yaw_rad=float(rng.uniform(-np.pi, np.pi)),
+            xy_m=(float(xy[0]), float(xy[1])), yaw_rad=yaw,
             accent_color=accent, texture=texture,
         ))
     # An accent colour must not be the main colour of another instance of that category (ambiguity).

@@ -70,10 +70,10 @@ def sample_camera(rng: np.random.Generator, size: int | tuple[int, int] = 224, s
     """A camera looking down at the workspace; ``randomized`` jitters height, tilt, azimuth, roll and fov."""
     w, h = (size, size) if isinstance(size, int) else size
     if style == "plain":
-        dist, tilt, az, roll, fov = 0.55, 0.0, 0.0, 0.0, 50.0
+        dist, tilt, az, roll, fov = 0.48, 0.0, 0.0, 0.0, 50.0
         target = np.array([0.0, 0.0, table_top_z])
     else:
-        dist = rng.uniform(0.45, 0.65)
+        dist = rng.uniform(0.38, 0.58)
         tilt = np.radians(rng.uniform(0.0, 25.0))
         az, roll = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)
         fov = rng.uniform(44.0, 56.0)

@@ -55,7 +55,7 @@ class LabelConfig:
     max_grasps: int = 50
     mu: float = 0.5
     min_score: float = 0.6
-    nms_iou: float = 0.4
+    nms_iou: float = 0.5
     nms_pool: int = 60
     normal_sigma_px: float = 1.0
 

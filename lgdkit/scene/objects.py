@@ -64,7 +64,8 @@ class CategorySpec:
     name: key used in specs and datasets (``teddy_bear``); noun: what prompts call it (``teddy bear``);
     parts: part names in link order (part index = position); grasp_part: the part people grasp, the target
     of object-level prompts; split: default ``base`` (seen) or ``new`` (unseen) category split;
-    mesh: a pybullet_data URDF for mesh categories (one part), else None; lying: True when the object rests
+    mesh: a pybullet_data URDF for mesh categories (one part), else None, with ``mesh_scale`` and its
+    footprint ``mesh_half_xy_m`` at that scale; lying: True when the object rests
     on its side and may roll (gets rolling friction).
     """
 
@@ -75,6 +76,7 @@ class CategorySpec:
     split: str = "base"
     mesh: str | None = None
     mesh_scale: float = 1.0
+    mesh_half_xy_m: tuple = (0.05, 0.05)
     lying: bool = False
     density: float = 600.0
 
@@ -316,11 +318,14 @@ CATEGORIES: dict[str, CategorySpec] = {
         CategorySpec("teapot", "teapot", ("body", "handle", "spout"), "handle", split="new", density=250.0),
         CategorySpec("flashlight", "flashlight", ("head", "body"), "body", split="new", lying=True),
         CategorySpec("sponge", "sponge", ("sponge",), "sponge", density=60.0),
-        CategorySpec("duck", "toy duck", ("body",), "body", mesh="duck_vhacd.urdf", mesh_scale=0.9),
-        CategorySpec("teddy_bear", "teddy bear", ("body",), "body", split="new", mesh="teddy_vhacd.urdf"),
-        CategorySpec("lego_brick", "lego brick", ("brick",), "brick", mesh="lego/lego.urdf", mesh_scale=1.4),
+        CategorySpec("duck", "toy duck", ("body",), "body", mesh="duck_vhacd.urdf", mesh_scale=0.9,
+                     mesh_half_xy_m=(0.041, 0.038)),
+        CategorySpec("teddy_bear", "teddy bear", ("body",), "body", split="new", mesh="teddy_vhacd.urdf",
+                     mesh_half_xy_m=(0.042, 0.051)),
+        CategorySpec("lego_brick", "lego brick", ("brick",), "brick", mesh="lego/lego.urdf", mesh_scale=1.4,
+                     mesh_half_xy_m=(0.024, 0.024)),
         CategorySpec("jenga_block", "wooden block", ("block",), "block", mesh="jenga/jenga.urdf",
-                     mesh_scale=0.6),
+                     mesh_scale=0.6, mesh_half_xy_m=(0.045, 0.015)),
     )
 }
 
@@ -382,7 +387,8 @@ def half_height(parts: list[PartGeometry]) -> float:
     return float(max(p.bounds()[1][2] for part in parts for p in part.prims))
 
 
-def footprint_radius(parts: list[PartGeometry]) -> float:
-    """Radius of a circle around the object's xy footprint (for non-overlapping placement)."""
-    pts = [np.maximum(np.abs(p.bounds()[0][:2]), np.abs(p.bounds()[1][:2])) for part in parts for p in part.prims]
-    return float(np.max(np.linalg.norm(np.array(pts), axis=1)))
+def footprint_half_xy(parts: list[PartGeometry]) -> tuple[float, float]:
+    """Half sizes (m) of the object's footprint rectangle in its own frame (it is centred on the origin)."""
+    hi = np.max([np.maximum(np.abs(p.bounds()[0][:2]), np.abs(p.bounds()[1][:2]))
+                 for part in parts for p in part.prims], axis=0)
+    return float(hi[0]), float(hi[1])

@@ -54,8 +54,9 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
     """Run a camera-robot calibration and write its file; returns the file's content (+ ``out`` and, in sim,
     ``error_vs_truth``).
 
-    ``backend``: ``"sim"`` (the pybullet rig moves through ``n_views`` generated poses) or ``"files"``
-    (``poses`` CSV + ``images`` folder, robot profile named by ``robot_profile``). ``intrinsics``: a file
+    ``backend``: ``"sim"`` (the lgdkit sim robot of profile ``robot_profile``, default ``iiwa_2f85_sim``,
+    moves the board or camera through ``n_views`` generated poses) or ``"files"`` (``poses`` CSV + ``images``
+    folder; ``robot_profile`` names the robot they come from). ``intrinsics``: a file
     whose K / dist are used as they are (else they are calibrated from the same views).
     """
     if mode not in MODES:
@@ -70,13 +71,13 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
 
         if n_views < min_views:
             raise InputError(f"--views must be at least {min_views}, got {n_views}.")
-        with SimCalibrationScene(mode, spec) as scene:
+        with SimCalibrationScene(mode, spec, profile=robot_profile or "iiwa_2f85_sim") as scene:
             K = dist = None
             if intrinsics is not None:
                 K, dist, _ = load_intrinsics(intrinsics, expect_size=(scene.camera.width, scene.camera.height))
             views, skipped = collect_views(scene, generate_targets(scene, n_views, seed=seed))
-            result = calibrate_views(views, spec, mode, robot_profile or scene.robot_profile, K=K, dist=dist,
-                                     skipped=skipped, **kwargs)
+            result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, dist=dist, skipped=skipped,
+                                     flange_link=scene.pose_link, **kwargs)
             truth = error_vs_truth(result, scene.X, scene.camera.K)
     elif backend == "files":
         if poses is None or images is None:

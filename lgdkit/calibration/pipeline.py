@@ -122,7 +122,7 @@ def calibrate_views(views: Sequence[View], spec: BoardSpec, mode: str, robot_pro
                     K: np.ndarray | None = None, dist: np.ndarray | None = None, distortion: str = "radial",
                     method: str = "auto", refine: bool = True, joint_intrinsics: bool = True,
                     min_views: int = MIN_HAND_EYE_VIEWS, max_view_rms_px: float = 1.0,
-                    skipped: Sequence[dict] = ()) -> CalibrationResult:
+                    skipped: Sequence[dict] = (), flange_link: str = "") -> CalibrationResult:
     """Calibrate intrinsics (unless ``K`` is given) and the camera-robot transform from ``views``.
 
     Views whose board is not detected (or too partly) are skipped with the reason and logged; fewer than
@@ -216,7 +216,7 @@ def calibrate_views(views: Sequence[View], spec: BoardSpec, mode: str, robot_pro
         T_board=sol.Y, method=sol.method, residuals=residuals,
         methods={"per_method": sol.methods, "spread_from_chosen": consistency},
         views={"total": n_total, "used": len(used), "skipped": skipped},
-        board=asdict(spec), date=now_iso())
+        board=asdict(spec), date=now_iso(), flange_link=flange_link)
 
 
 __all__ = ["View", "CalibrationRig", "collect_views", "read_pose_csv", "calibrate_views", "frame_names",

@@ -2,7 +2,8 @@
 
 A file (JSON) holds::
 
-    kind "lgdkit-calibration", version 1, mode "eye-to-hand" | "eye-in-hand", robot_profile, date (UTC ISO),
+    kind "lgdkit-calibration", version 1, mode "eye-to-hand" | "eye-in-hand", robot_profile, flange_link,
+    date (UTC ISO),
     image_size [width, height], K [3x3], dist [k1 k2 p1 p2 k3],
     T_base_camera (eye-to-hand) or T_flange_camera (eye-in-hand) [4x4, metres],
     T_flange_board or T_base_board [4x4], method, residuals {...}, methods {...}, views {...}, board {...}
@@ -60,6 +61,8 @@ class CalibrationResult:
     """The board spec used."""
     date: str = ""
     """When the calibration was computed, UTC ISO 8601."""
+    flange_link: str = ""
+    """The robot link whose pose the views recorded as the "flange" (the sim backend: the profile's tcp_link)."""
 
     @property
     def transform_name(self) -> str:
@@ -80,7 +83,7 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         return {
             "kind": CALIBRATION_KIND, "version": CALIBRATION_VERSION, "mode": self.mode,
-            "robot_profile": self.robot_profile, "date": self.date or now_iso(),
+            "robot_profile": self.robot_profile, "flange_link": self.flange_link, "date": self.date or now_iso(),
             "image_size": [int(self.image_size[0]), int(self.image_size[1])],
             "K": np.asarray(self.K).tolist(), "dist": np.asarray(self.dist).reshape(-1).tolist(),
             self.transform_name: np.asarray(self.T).tolist(),
@@ -156,7 +159,8 @@ def calibration_from_dict(d, where: str = "The calibration file") -> Calibration
     return CalibrationResult(
         mode=mode, robot_profile=profile, image_size=(size[0], size[1]), K=K, dist=dist, T=T, T_board=T_board,
         method=str(d.get("method", "")), residuals=d.get("residuals", {}), methods=d.get("methods", {}),
-        views=d.get("views", {}), board=d.get("board", {}), date=str(d.get("date", "")))
+        views=d.get("views", {}), board=d.get("board", {}), date=str(d.get("date", "")),
+        flange_link=str(d.get("flange_link", "")))
 
 
 def load_calibration(path: str | Path, expect_profile: str | None = None,

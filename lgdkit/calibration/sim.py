@@ -2,9 +2,10 @@
 well-spread, reachable poses; the board is a textured mesh quad (a ``GEOM_BOX`` texture would only show a
 mirrored sub-tile of it).
 
-The scene is its own ``BulletClient`` (DIRECT): the KUKA iiwa of ``pybullet_data`` (flange = the last link's
-frame), IK from pybullet, the robot teleported to each IK solution (the robot reports the flange pose by
-forward kinematics, as a real controller does). The camera model is the one used everywhere in lgdkit:
+The robot is the lgdkit ``sim`` backend (``lgdkit.backends``: the profile's iiwa + gripper, its IK, Ruckig
+joint moves streamed through the backend's safety layer); the board and the calibration camera are added to
+its pybullet world. The pose recorded per view is the one the backend reports after the move (forward
+kinematics of the measured joints), as a real controller would. The camera model is the one used everywhere in lgdkit:
 ``fy = (H/2) / tan(fov_y/2)``, OpenGL camera -> OpenCV camera by ``diag(1, -1, -1)``.
 """
 
@@ -29,7 +30,7 @@ from lgdkit.calibration.handeye import check_mode
 from lgdkit.calibration.pipeline import calibrate_views, collect_views
 from lgdkit.calibration.result import CalibrationResult
 from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
-from lgdkit.errors import UnreachableError
+from lgdkit.errors import InputError, SafetyError, UnreachableError
 
 log = logging.getLogger(__name__)
 
@@ -132,42 +133,80 @@ def default_truth(mode: str, spec: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
 class SimCalibrationScene:
     """A pybullet calibration rig (:class:`~lgdkit.calibration.pipeline.CalibrationRig`): robot, board, camera.
 
-    ``X`` / ``Y``: the true camera and board transforms (:func:`default_truth` when omitted). ``floor``: draw a
-    grey floor behind the board (a realistic background; rendering it costs about 2x the time).
-    """
+    ``robot="backend"`` (default): the lgdkit ``sim`` robot backend for ``profile`` (its URDF, joint and
+    workspace limits, IK, Ruckig motion streamed through the backend's safety checks); the "flange" is the
+    profile's ``tcp_link``, whose pose the backend reports. ``robot="iiwa"``: the bare ``pybullet_data`` iiwa,
+    teleported to each IK solution (flange = its last link), for quick experiments.
 
-    robot_profile = SIM_ROBOT_PROFILE
+    ``X`` / ``Y``: the true camera and board transforms (:func:`default_truth` when omitted), in the robot
+    base frame. ``floor``: draw a grey floor (a realistic background; rendering it costs about 2x the time).
+    """
 
     def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
                  X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
-                 floor: bool = True):
+                 floor: bool = True, robot: str = "backend", profile: str = "iiwa_2f85_sim"):
         import pybullet as p
-        import pybullet_data
-        from pybullet_utils.bullet_client import BulletClient
 
         check_mode(mode)
+        if robot not in ("backend", "iiwa"):
+            raise InputError(f"Unknown sim robot '{robot}' (backend or iiwa).")
         self.mode, self.spec, self.camera = mode, spec, camera
         X0, Y0 = default_truth(mode, spec)
         self.X = X0 if X is None else np.asarray(X, np.float64)
         self.Y = Y0 if Y is None else np.asarray(Y, np.float64)
         self._p = p
         self._tmp = Path(tempfile.mkdtemp(prefix="lgdkit_calib_"))
+        self._robot = None
+        self.client = None
+        try:
+            if robot == "backend":
+                self._connect_backend(profile)
+            else:
+                self._connect_iiwa()
+            c = self.client
+            if floor:
+                vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.005], rgbaColor=[0.55, 0.55, 0.5, 1])
+                z_floor = float(self.T_world_base[2, 3]) - 0.006
+                c.createMultiBody(baseMass=0, baseVisualShapeIndex=vis, basePosition=[0, 0, z_floor])
+            self.board_body = self._make_board_body(texture_px_per_mm)
+            self._place_board()
+        except BaseException:
+            self.close()
+            raise
+
+    def _connect_backend(self, profile: str) -> None:
+        from lgdkit.backends import create_robot
+
+        self._robot = create_robot("sim", profile)
+        with _quiet_c_stdout():
+            self._robot.connect()
+        self.arm = self._robot.arm
+        self.client = self._robot.world.client
+        self.T_world_base = self._robot.world.T_world_base
+        self.robot_profile = self._robot.profile.name
+        self.pose_link = self._robot.profile.arm.tcp_link
+        self.home_q = np.asarray(self._robot.profile.arm.home_rad, np.float64)
+
+    def _connect_iiwa(self) -> None:
+        import pybullet_data
+        from pybullet_utils.bullet_client import BulletClient
+
+        p = self._p
         with _quiet_c_stdout():
             self.client = BulletClient(p.DIRECT)
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
-        self.robot = c.loadURDF(IIWA_URDF, [0, 0, 0], useFixedBase=True)
-        self.joints = [j for j in range(c.getNumJoints(self.robot))
-                       if c.getJointInfo(self.robot, j)[2] == p.JOINT_REVOLUTE]
-        info = [c.getJointInfo(self.robot, j) for j in self.joints]
+        self.iiwa = c.loadURDF(IIWA_URDF, [0, 0, 0], useFixedBase=True)
+        self.joints = [j for j in range(c.getNumJoints(self.iiwa))
+                       if c.getJointInfo(self.iiwa, j)[2] == p.JOINT_REVOLUTE]
+        info = [c.getJointInfo(self.iiwa, j) for j in self.joints]
         self.q_lower = np.array([i[8] for i in info])
         self.q_upper = np.array([i[9] for i in info])
-        self._set_q(IIWA_HOME_Q)
-        if floor:
-            vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.005], rgbaColor=[0.55, 0.55, 0.5, 1])
-            c.createMultiBody(baseMass=0, baseVisualShapeIndex=vis, basePosition=[0, 0, -0.006])
-        self.board_body = self._make_board_body(texture_px_per_mm)
-        self._place_board()
+        self.T_world_base = np.eye(4)
+        self.robot_profile = SIM_ROBOT_PROFILE
+        self.pose_link = info[-1][12].decode()
+        self.home_q = np.asarray(IIWA_HOME_Q)
+        self._set_q(self.home_q)
 
     # -- scene ---------------------------------------------------------------------------------------------
     def _make_board_body(self, px_per_mm: float) -> int:
@@ -193,10 +232,11 @@ class SimCalibrationScene:
 
     def _set_q(self, q) -> None:
         for j, v in zip(self.joints, q):
-            self.client.resetJointState(self.robot, j, float(v))
+            self.client.resetJointState(self.iiwa, j, float(v))
 
     def _place_board(self) -> None:
         T = self.flange_pose() @ self.Y if self.mode == "eye-to-hand" else self.Y
+        T = self.T_world_base @ T
         self.client.resetBasePositionAndOrientation(self.board_body, T[:3, 3].tolist(),
                                                     R_to_quat_xyzw(T[:3, :3]).tolist())
 
@@ -206,18 +246,27 @@ class SimCalibrationScene:
 
     # -- rig interface ---------------------------------------------------------------------------------------
     def flange_pose(self) -> np.ndarray:
-        st = self.client.getLinkState(self.robot, IIWA_FLANGE_LINK, computeForwardKinematics=True)
+        """``T_base_flange`` as the robot reports it (forward kinematics of the measured joints)."""
+        if self._robot is not None:
+            return self.arm.tcp_pose()
+        st = self.client.getLinkState(self.iiwa, IIWA_FLANGE_LINK, computeForwardKinematics=True)
         return make_T(quat_xyzw_to_R(st[5]), st[4])
 
     def solve_ik(self, T_base_flange: np.ndarray, pos_tol_m: float = 1e-4, rot_tol_deg: float = 0.02):
-        """Joint positions reaching ``T_base_flange`` within tolerance and joint limits, or None."""
+        """Joint positions reaching ``T_base_flange`` within the robot's limits (and workspace), or None."""
+        if self._robot is not None:
+            try:
+                self.arm.check_pose(T_base_flange)
+                return self.arm.kinematics.ik(T_base_flange, self.home_q)
+            except (UnreachableError, SafetyError):
+                return None
         pos = T_base_flange[:3, 3].tolist()
         orn = R_to_quat_xyzw(T_base_flange[:3, :3]).tolist()
-        for seed in (IIWA_HOME_Q, None):
+        for seed in (self.home_q, None):
             if seed is not None:
                 self._set_q(seed)
             for _ in range(6):
-                q = self.client.calculateInverseKinematics(self.robot, IIWA_FLANGE_LINK, pos, orn,
+                q = self.client.calculateInverseKinematics(self.iiwa, IIWA_FLANGE_LINK, pos, orn,
                                                            maxNumIterations=200, residualThreshold=1e-7)
                 q = np.asarray(q[: len(self.joints)])
                 self._set_q(q)
@@ -229,16 +278,31 @@ class SimCalibrationScene:
         return None
 
     def move_to(self, T_base_flange: np.ndarray) -> None:
-        q = self.solve_ik(np.asarray(T_base_flange, np.float64))
-        if q is None:
-            raise UnreachableError("The sim robot cannot reach this calibration pose.")
-        self._set_q(q)
+        """Backend: IK from the current joints, then a Ruckig joint move through the backend (its safety
+        checks included). Bare iiwa: teleport to the IK solution."""
+        T_base_flange = np.asarray(T_base_flange, np.float64)
+        if self._robot is not None:
+            try:
+                q = self.arm.kinematics.ik(T_base_flange, self.arm.joint_positions())
+            except UnreachableError:  # not from here: from home, as generate_targets checked it
+                q = self.arm.kinematics.ik(T_base_flange, self.home_q)
+            try:
+                self.arm.move_joints(q)
+            except SafetyError as err:  # the straight joint-space path leaves the workspace: go via home
+                log.debug("direct move refused (%s); moving through home", err)
+                self.arm.move_joints(self.home_q)
+                self.arm.move_joints(q)
+        else:
+            q = self.solve_ik(T_base_flange)
+            if q is None:
+                raise UnreachableError("The sim robot cannot reach this calibration pose.")
+            self._set_q(q)
         self._place_board()
 
     def capture(self) -> np.ndarray:
         cam, p = self.camera, self._p
         s = cam.supersample
-        T_gl = self.T_base_camera() @ np.diag([1.0, -1.0, -1.0, 1.0])
+        T_gl = self.T_world_base @ self.T_base_camera() @ np.diag([1.0, -1.0, -1.0, 1.0])
         view = np.linalg.inv(T_gl).T.reshape(-1).tolist()
         proj = self.client.computeProjectionMatrixFOV(cam.fov_y_deg, cam.width / cam.height, cam.near_m, cam.far_m)
         _, _, rgba, _, _ = self.client.getCameraImage(
@@ -251,9 +315,12 @@ class SimCalibrationScene:
         return np.ascontiguousarray(rgb)
 
     def close(self) -> None:
-        if getattr(self, "client", None) is not None:
+        if self._robot is not None:
+            self._robot.disconnect()
+            self._robot = None
+        elif self.client is not None:
             self.client.disconnect()
-            self.client = None
+        self.client = None
         shutil.rmtree(self._tmp, ignore_errors=True)
 
     def __enter__(self):
@@ -332,16 +399,17 @@ def error_vs_truth(result: CalibrationResult, X_true: np.ndarray, K_true: np.nda
 
 def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int = 0,
                         spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
-                        known_intrinsics: bool = False, floor: bool = True,
-                        **calib_kwargs) -> tuple[CalibrationResult, dict]:
+                        known_intrinsics: bool = False, floor: bool = True, robot: str = "backend",
+                        profile: str = "iiwa_2f85_sim", **calib_kwargs) -> tuple[CalibrationResult, dict]:
     """Calibrate the simulated setup end to end; returns (result, error_vs_truth).
 
     ``known_intrinsics``: use the simulator's true K instead of calibrating it from the same views.
     ``calib_kwargs`` go to :func:`~lgdkit.calibration.pipeline.calibrate_views`.
     """
-    with SimCalibrationScene(mode, spec, camera, floor=floor) as scene:
+    with SimCalibrationScene(mode, spec, camera, floor=floor, robot=robot, profile=profile) as scene:
         targets = generate_targets(scene, n_views, seed=seed)
         views, skipped = collect_views(scene, targets)
         K = camera.K if known_intrinsics else None
-        result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, skipped=skipped, **calib_kwargs)
+        result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, skipped=skipped,
+                                 flange_link=scene.pose_link, **calib_kwargs)
         return result, error_vs_truth(result, scene.X, camera.K)

@@ -34,7 +34,8 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("--board", default=None, help="board spec JSON (default: the default 7x5 40/30 mm board)")
     g.add_argument("--poses", default=None, help="CSV: image,x_m,y_m,z_m,qx,qy,qz,qw (flange in robot base)")
     g.add_argument("--images", default=None, help="folder of the images named in --poses (or for intrinsics)")
-    g.add_argument("--robot", default=None, help="robot profile name recorded in the file (required for files)")
+    g.add_argument("--robot", default=None,
+                   help="robot profile: sim loads it (default iiwa_2f85_sim); files records it (required)")
     g.add_argument("--method", default="auto",
                    help="hand-eye method: auto (best reprojection), tsai, park, horaud, andreff, daniilidis, "
                         "shah, li")

@@ -1,0 +1,40 @@
+"""Full calibrations in the pybullet sim: the lgdkit sim backend (Ruckig moves through its safety layer) and
+the bare iiwa, the board rendered as a textured mesh, errors against the simulator's true transforms."""
+
+import json
+
+import numpy as np
+
+from lgdkit.calibration import load_calibration
+from lgdkit.calibration.sim import SimCamera, run_sim_calibration
+from lgdkit.cli import main
+
+
+def test_cli_sim_eye_to_hand_on_the_backend(tmp_path, capsys):
+    out = tmp_path / "sim.json"
+    rc = main(["calibrate", "--backend", "sim", "--mode", "eye-to-hand", "--views", "7", "--out", str(out),
+               "--json"])
+    assert rc == 0
+    report = json.loads(capsys.readouterr().out)
+    err = report["error_vs_truth"]
+    assert err["transform"] == "T_base_camera"
+    assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.2
+    assert max(err[k] for k in ("fx_px", "fy_px", "cx_px", "cy_px")) < 2.0
+    assert report["residuals"]["reprojection_rms_px"] < 0.5
+    assert report["views"]["used"] >= 6
+    assert report["robot_profile"] == "iiwa_2f85_sim" and report["flange_link"] == "gripper_tcp"
+    # The file is what the grasp loop will read, for this profile and the sim camera's size.
+    res = load_calibration(out, expect_profile="iiwa_2f85_sim", expect_size=(640, 480))
+    assert np.allclose(res.T, report["T_base_camera"])
+
+
+def test_sim_eye_in_hand_on_the_bare_iiwa_small_camera():
+    camera = SimCamera(width=480, height=360, fov_y_deg=40.0)
+    res, err = run_sim_calibration("eye-in-hand", n_views=6, seed=3, camera=camera, floor=False, robot="iiwa")
+    assert res.transform_name == "T_flange_camera" and res.robot_profile == "iiwa_sim"
+    assert res.image_size == (480, 360)
+    assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.2
+    assert res.residuals["reprojection_rms_px"] < 0.5
+    # Every OpenCV method ran and they agree to within a few millimetres.
+    assert len(res.methods["per_method"]) == 7
+    assert res.methods["spread_from_chosen"]["max_translation_mm"] < 10.0

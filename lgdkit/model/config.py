@@ -108,7 +108,9 @@ PRESETS: dict[str, dict] = {
     "tiny": dict(image_size=64, vision="tiny", vision_pretrained=False, d_model=64, n_heads=4, image_layers=0,
                  fusion_layers=1, d_vl=128, d_vlp=64, d_df=64, denoiser_hidden=128, denoiser_layers=2, T=1000, steps=5,
                  samples=4, dropout=0.0),
-    "cpu": dict(),
+    # Sized for two CPU cores (about 0.4 s per batch of 64 x 4 diffusion draws): the frozen backbone's features
+    # are cached, so the trained part is the fusion + denoiser; no extra image self-attention layers.
+    "cpu": dict(d_model=128, n_heads=4, image_layers=0, fusion_layers=2),
     "paper": dict(vision="resnet50", vision_pretrained=False, vision_multi_scale=False, fusion_layers=6,
                   image_layers=0, d_model=256),
 }

@@ -197,3 +197,16 @@ def test_weights_of_another_shape_are_refused():
     state = {"embeddings.word_embeddings.weight": torch.zeros(30522, 32)}
     with pytest.raises(ModelFileError, match="do not fit"):
         encoder.load_hf_state_dict(state)
+
+
+def test_wordpiece_greedy_longest_match_and_cased_mode():
+    vocab = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "un", "##aff", "##able", "##a", "aff", "Café", "é", "!", "a"]
+    index = {token: i for i, token in enumerate(vocab)}
+    uncased = WordPieceTokenizer(vocab, max_len=16)
+    cased = WordPieceTokenizer(vocab, max_len=16, lowercase=False)
+    for tokenizer in (uncased, cased, torch.jit.script(cased)):
+        # Longest first: "##aff" beats "##a"; a word with an unmatched tail is one [UNK] as a whole.
+        assert tokenizer("unaffable! unaffx").tolist() == [2, 4, 5, 6, 11, 1, 3]
+    assert cased("Café é").tolist() == [2, index["Café"], index["é"], 3]  # case and accents kept
+    assert uncased("Café").tolist() == [2, 1, 3]  # "cafe" is not in this vocabulary
+    assert uncased("É A").tolist() == [2, 1, index["a"], 3]  # "é" loses its accent: "e" is unknown

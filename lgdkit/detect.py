@@ -257,6 +257,12 @@ def _fit_height(img: np.ndarray, height: int) -> np.ndarray:
 # Images, folders, streams
 
 
+def _check_counts(**counts) -> None:
+    for flag, value in counts.items():
+        if value is not None and int(value) < 1:
+            raise InputError(f"--{flag.replace('_', '-')} must be at least 1, got {value}.")
+
+
 def _check_out(out, kind: str) -> Path | None:
     if out is None:
         return None
@@ -285,8 +291,7 @@ def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: 
     or frame (``max_frames`` stops a stream early).
     """
     prompt = validate_prompt(prompt)
-    if top_k is not None and top_k < 1:
-        raise InputError(f"--top-k must be at least 1, got {top_k}.")
+    _check_counts(top_k=top_k, samples=samples, steps=steps, max_frames=max_frames)
     src = imageio.Source(source, camera)
     try:
         out_path = _check_out(out, src.kind)
@@ -460,8 +465,7 @@ def detect_batch(pairs: str | os.PathLike, *, model: Any = "default", top_k: int
     named by id.
     """
     queries = read_pairs(pairs)
-    if top_k is not None and top_k < 1:
-        raise InputError(f"--top-k must be at least 1, got {top_k}.")
+    _check_counts(top_k=top_k, samples=samples, steps=steps)
     out_path = _check_out(out, "batch")
     if attention and out_path is None:
         raise InputError("--attention draws the attention map on the --out pictures; give --out FOLDER.")

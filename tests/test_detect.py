@@ -278,7 +278,8 @@ def bad_inputs(tmp_path):
         "out type": ([good, "grasp it", "--out", tmp_path / "o.mp4"], "picture path"),
         "attention without out": ([good, "grasp it", "--attention"], "give --out"),
         "bad batch line": (["--batch", tmp_path / "bad.jsonl"], "bad.jsonl:2: not valid JSON"),
-        "top-k": ([good, "grasp it", "--top-k", 0], "at least 1"),
+        "top-k": ([good, "grasp it", "--top-k", 0], "--top-k must be at least 1"),
+        "steps": ([good, "grasp it", "--steps", -2], "--steps must be at least 1"),
     }
 
 

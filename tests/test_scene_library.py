@@ -104,9 +104,14 @@ def test_scene_spec_round_trips_json_and_builds_identically(client):
 
 def test_built_scene_parts_are_links_and_objects_rest_without_interpenetration(client):
     rng = np.random.default_rng(11)
-    spec = sample_scene_spec(rng, (8, 8))
+    spec = sample_scene_spec(rng, (6, 7), stack_prob=1.0)
+    stacked = [o for o in spec.objects if o.spawn_z_m > 0]
+    assert len(stacked) == 1  # one object dropped onto another
     built = build_scene(client, spec)
     settle(client, built)
+    top = stacked[0]
+    if top.id in built.body_of:  # it may slide off its support, but it must rest above the table
+        assert client.getBasePositionAndOrientation(built.body_of[top.id])[0][2] > spec.table.top_z
     for o in spec.objects:
         body = built.body_of[o.id]
         assert client.getNumJoints(body) == len(CATEGORIES[o.category].parts) - 1
@@ -121,7 +126,7 @@ def test_built_scene_parts_are_links_and_objects_rest_without_interpenetration(c
 def test_render_camera_geometry_and_segmentation_agree(client):
     """Projected object centres land on their own segment; depth matches the camera distance; K = fov."""
     rng = np.random.default_rng(5)
-    spec = sample_scene_spec(rng, (5, 8), categories=["box", "cup", "can", "sponge", "bowl"])
+    spec = sample_scene_spec(rng, (5, 8), categories=["box", "cup", "can", "sponge", "bowl"], stack_prob=0.0)
     built = build_scene(client, spec)
     settle(client, built)
     camera = sample_camera(rng, 224)

@@ -29,6 +29,9 @@ DROP_HEIGHT_M = 0.004
 SIZE_WORD_RATIO = 1.25
 # Colours used for accent parts (e.g. a black handle on a red knife).
 ACCENT_COLORS = ("black", "grey", "white", "brown")
+# Small, flat objects that may be dropped onto another one.
+STACKABLE = ("knife", "spoon", "fork", "toothbrush", "marker", "pencil", "sponge", "box", "lego_brick",
+             "jenga_block", "spatula", "scissors")
 
 
 @dataclass
@@ -39,7 +42,9 @@ class ObjectSpec:
     color: colour name of the object (its first part, and all parts unless ``accent_color``); accent_color:
     colour of the other parts or None; scale: size factor (1 = typical); shape_seed: seeds proportions;
     xy_m, yaw_rad: spawn pose on the table; texture: object texture name (grey tone) or None;
-    size_word: "small"/"large" when that word distinguishes it from another instance of its category, else None.
+    size_word: "small"/"large" when that word distinguishes it from another instance of its category, else None;
+    spawn_z_m: extra spawn height of the object's bottom above the table (set when it is dropped onto another
+    object, which it then partly occludes), else 0.
     """
 
     id: int
@@ -52,6 +57,7 @@ class ObjectSpec:
     accent_color: str | None = None
     texture: str | None = None
     size_word: str | None = None
+    spawn_z_m: float = 0.0
 
 
 @dataclass
@@ -193,11 +199,13 @@ def sample_scene_spec(
     categories: Sequence[str] | None = None,
     require_one_of: Sequence[str] | None = None,
     pair_prob: float = 0.6,
+    stack_prob: float = 0.25,
 ) -> SceneSpec:
     """Sample a scene: ``n_objects`` (inclusive range) from ``categories`` (default all), placed without overlap.
 
     With probability ``pair_prob`` one category appears twice (another colour, or the same colour and a
-    clearly different size), so prompts must use colour/size words. ``require_one_of``: at least one object
+    clearly different size), so prompts must use colour/size words. With probability ``stack_prob`` one more
+    small object is dropped onto another (occlusion). ``require_one_of``: at least one object
     is of one of these categories (the generator uses it to guarantee a target of the requested split).
     """
     if style not in STYLES:
@@ -253,6 +261,21 @@ def sample_scene_spec(
             id=len(objects), category=cat, color=col, scale=scale, shape_seed=seed,
             xy_m=(float(xy[0]), float(xy[1])), yaw_rad=yaw,
             accent_color=accent, texture=texture,
+        ))
+    stackable = [c for c in STACKABLE if c in pool]
+    under = [o for o in objects if CATEGORIES[o.category].mesh is None and not CATEGORIES[o.category].lying]
+    if stackable and under and len(objects) < n_objects[1] and rng.random() < stack_prob:
+        base = under[int(rng.integers(len(under)))]
+        cat = str(rng.choice(stackable))
+        height = 2 * half_height(make_parts(base.category, base.shape_seed, base.scale))
+        xy = np.array(base.xy_m) + rng.uniform(-0.02, 0.02, size=2)
+        objects.append(ObjectSpec(
+            id=len(objects), category=cat, color=str(rng.choice(colors.COLOR_NAMES)),
+            scale=float(rng.uniform(0.88, 1.12)), shape_seed=int(rng.integers(2**31)),
+            xy_m=(float(xy[0]), float(xy[1])), yaw_rad=float(rng.uniform(-np.pi, np.pi)),
+            texture=sample_texture_name(rng, "grey", allow_data=False) if randomized and rng.random() < 0.6
+            else None,
+            spawn_z_m=float(height + 0.005),
         ))
     # An accent colour must not be the main colour of another instance of that category (ambiguity).
     for o in objects:
@@ -359,7 +382,7 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
             lo, _ = client.getAABB(body)
             pos, _ = client.getBasePositionAndOrientation(body)
             client.resetBasePositionAndOrientation(
-                body, [pos[0], pos[1], pos[2] - lo[2] + t.top_z + DROP_HEIGHT_M], orn)
+                body, [pos[0], pos[1], pos[2] - lo[2] + t.top_z + DROP_HEIGHT_M + o.spawn_z_m], orn)
             # Replace the mesh's own texture by a neutral one, so the colour word holds.
             white = load_texture(client, o.texture or "proc/noise/grey/0")
             client.changeVisualShape(body, -1, textureUniqueId=white, rgbaColor=main)
@@ -369,7 +392,7 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
             shapes = [_shape_arrays(client, part.prims, main if k == 0 else accent)
                       for k, part in enumerate(parts)]
             masses = [max(cat.density * sum(pr.volume_m3() for pr in part.prims), 0.005) for part in parts]
-            z = t.top_z + half_height(parts) + DROP_HEIGHT_M
+            z = t.top_z + half_height(parts) + DROP_HEIGHT_M + o.spawn_z_m
             n = len(parts) - 1
             body = client.createMultiBody(
                 baseMass=masses[0], baseCollisionShapeIndex=shapes[0][0], baseVisualShapeIndex=shapes[0][1],

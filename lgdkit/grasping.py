@@ -380,7 +380,7 @@ def summarize(results: list[TrialResult]) -> dict:
 class _Recorder:
     """Renders a side view every few physics steps and writes it beside the annotated observation."""
 
-    def __init__(self, path: str, world, every_steps: int = 16, size=(320, 240)):
+    def __init__(self, path: str, world, every_steps: int = 24, size=(320, 240)):
         from lgdkit.imageio import VideoWriter
         from lgdkit.scene.camera import intrinsics, look_at
 
@@ -392,7 +392,7 @@ class _Recorder:
         self.panel = None
         self._k = 0
         self.view_K = intrinsics(size[0], size[1], 50.0)
-        self.view_T = look_at([0.55, -0.75, 0.55], [-0.1, 0.0, 0.12], [0.0, 0.0, 1.0])
+        self.view_T = look_at([0.7, -1.0, 0.8], [-0.2, 0.0, 0.2], [0.0, 0.0, 1.0])
         world.step_callbacks.append(self._on_step)
 
     def set_panel(self, image: np.ndarray) -> None:

@@ -15,8 +15,10 @@ Shapes and units: joint vectors are ``float64 [dof]`` in radians; a trajectory h
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 import tempfile
 from dataclasses import dataclass
 
@@ -252,6 +254,28 @@ def resolve_urdf(path: str) -> str:
     return out
 
 
+@contextlib.contextmanager
+def quiet_native_stdout():
+    """Silence C-level stdout (pybullet prints "argv[0]=" and loader chatter there, which would break the
+    CLI's JSON-lines output). A no-op where file descriptor 1 cannot be redirected."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, ValueError, OSError):
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            try:
+                yield
+            finally:
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
 class Kinematics:
     """Forward and inverse kinematics of a robot URDF in the robot's base frame.
 
@@ -265,11 +289,12 @@ class Kinematics:
         import pybullet as p
         from pybullet_utils.bullet_client import BulletClient
 
-        self.client = BulletClient(connection_mode=p.DIRECT)
         resolved = resolve_urdf(urdf_path)
         try:
-            self.body = self.client.loadURDF(resolved, useFixedBase=True,
-                                             flags=p.URDF_USE_INERTIA_FROM_FILE)
+            with quiet_native_stdout():
+                self.client = BulletClient(connection_mode=p.DIRECT)
+                self.body = self.client.loadURDF(resolved, useFixedBase=True,
+                                                 flags=p.URDF_USE_INERTIA_FROM_FILE)
         finally:
             if resolved != urdf_path:
                 os.unlink(resolved)

@@ -35,7 +35,7 @@ from lgdkit.backends.base import (
 from lgdkit.backends.can_gripper import CanGripper, SimulatedCanGripper
 from lgdkit.backends.config import RobotProfile
 from lgdkit.errors import GripperTimeoutError, InputError
-from lgdkit.motion import pose_matrix, resolve_urdf
+from lgdkit.motion import pose_matrix, quiet_native_stdout, resolve_urdf
 
 log = logging.getLogger(__name__)
 
@@ -69,8 +69,9 @@ class SimWorld:
             import pybullet as p
             from pybullet_utils.bullet_client import BulletClient
 
-            self.client = BulletClient(connection_mode=p.GUI if self.gui else p.DIRECT)
-            self.reset()
+            with quiet_native_stdout():
+                self.client = BulletClient(connection_mode=p.GUI if self.gui else p.DIRECT)
+                self.reset()
 
     def disconnect(self) -> None:
         self._users = max(self._users - 1, 0)
@@ -177,8 +178,9 @@ class SimWorld:
         """Reset the world, build ``spec`` (a ``lgdkit.scene`` SceneSpec) with the robot at home, let it settle."""
         from lgdkit.scene.builder import build_scene, settle
 
-        self.reset()
-        self.built = build_scene(self.client, spec)
+        with quiet_native_stdout():
+            self.reset()
+            self.built = build_scene(self.client, spec)
         self.camera = camera
         settle(self.client, self.built)
         self.time_s = 0.0

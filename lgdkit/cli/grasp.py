@@ -1,8 +1,60 @@
-"""`lgdkit grasp`."""
+"""`lgdkit grasp`: the grasp loop on a robot backend (``lgdkit.grasping.run_trials``)."""
 
-from lgdkit.cli._common import not_available
+from __future__ import annotations
+
+import sys
+
+from lgdkit.cli._common import print_json
 
 
 def register(sub, verb: str, help_text: str) -> None:
     p = sub.add_parser(verb, help=help_text, description=help_text)
-    p.set_defaults(func=not_available(verb, "issue 5"))
+    p.add_argument("prompt", nargs="?", default=None,
+                   help="the instruction, e.g. 'grasp the red mug' (omitted: each trial draws one from its scene)")
+    p.add_argument("--backend", default="sim", choices=["sim"], help="robot backend (the pybullet simulation)")
+    p.add_argument("--robot", default="iiwa_2f85_sim", help="robot profile: robots/NAME.toml or a path")
+    p.add_argument("--scene", default="single", choices=["single", "cluttered"],
+                   help="one object, or 5-8 objects with same-category distractors")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (trial i uses seed and i)")
+    p.add_argument("--trials", type=int, default=1, help="number of trials")
+    p.add_argument("--detector", default="model", choices=["model", "oracle"],
+                   help="the LGD model, or ground-truth grasps from the simulator")
+    p.add_argument("--model", default="default", help="'default' (embedded model) or a checkpoint directory")
+    p.add_argument("--samples", type=int, default=8, help="grasp samples per detection (K)")
+    p.add_argument("--gripper", default="sim", choices=["sim", "can"],
+                   help="drive the fingers directly, or through the CAN driver and a simulated CAN gripper")
+    p.add_argument("--calib", default=None, help="calibration file (T_base_camera, K); else the sim's ground truth")
+    p.add_argument("--json", action="store_true", help="one JSON line per trial and a summary line")
+    p.add_argument("--record", default=None, metavar="OUT.mp4", help="write a video with the detected grasp")
+    p.add_argument("--gui", action="store_true", help="show the pybullet GUI (needs a display)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from lgdkit.grasping import run_trials, summarize
+
+    def on_trial(r) -> None:
+        if args.json:
+            print_json(r.to_json())
+            return
+        verdict = "success" if r.success else f"failure: {r.failure}"
+        t = r.timings
+        sys.stdout.write(f"trial {r.trial}: '{r.prompt}' (target {r.target}) -> {verdict}"
+                         f"{'; lifted ' + r.lifted if r.lifted and not r.success else ''}"
+                         f" [{t.get('total', 0):.1f} s wall, {t.get('sim', 0):.1f} s simulated; "
+                         f"T_base_camera from {r.T_base_camera_source}]\n")
+        sys.stdout.flush()
+
+    results = run_trials(args.prompt, backend=args.backend, scene=args.scene, seed=args.seed, trials=args.trials,
+                         detector=args.detector, model=args.model, gripper=args.gripper, calib=args.calib,
+                         record=args.record, gui=args.gui, profile=args.robot, samples=args.samples,
+                         on_trial=on_trial)
+    summary = summarize(results)
+    if args.json:
+        print_json(summary)
+    else:
+        sys.stdout.write(f"success rate {summary['success_rate']:.2f} over {summary['trials']} trial(s), "
+                         f"mean {summary['mean_trial_s']:.1f} s per trial\n")
+        if args.record:
+            sys.stdout.write(f"video: {args.record}\n")
+    return 0

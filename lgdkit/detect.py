@@ -302,6 +302,9 @@ def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: 
             if src.kind != "image":
                 raise InputError("--depth goes with a single image SOURCE (one depth map per image).")
             depth_map = imageio.read_depth(depth)
+            if depth_map.shape != src.image.shape[:2]:
+                raise InputError(f"the depth map is {depth_map.shape[1]}x{depth_map.shape[0]} but the image is "
+                                 f"{src.image.shape[1]}x{src.image.shape[0]}; they must match.")
         net, name = load(model, device, text_weights)
     except BaseException:
         src.close()
@@ -324,9 +327,6 @@ def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_
             timing["total"] = t_read_ms + (time.perf_counter() - t0) * 1e3
             det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]))
             if depth_map is not None:
-                if depth_map.shape != image.shape[:2]:
-                    raise InputError(f"the depth map is {depth_map.shape[1]}x{depth_map.shape[0]} but the image "
-                                     f"is {image.shape[1]}x{image.shape[0]}; they must match.")
                 det.depth_m = depth_at(depth_map, grasps)
             if out_path is not None:
                 # a.jpg -> a_jpg.png, so a.jpg and a.png in one folder do not overwrite each other.
@@ -356,7 +356,7 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
     cache.get(prompt)  # the prompt is encoded once, before the first frame
     log.info("prompt encoded in %.1f ms; streaming from %s", (time.perf_counter() - t_enc) * 1e3, src.name)
     writer = None
-    t_start = last_log = time.perf_counter()
+    t_start = last_log = prev = time.perf_counter()
     ema_dt = None
     n = 0
     try:
@@ -371,12 +371,13 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                 # Video time comes from the file's frame rate; a camera's from the wall clock.
                 t_s = i / src.fps if src.kind == "video" else t0 - t_start
                 tracked = tracker.update(grasps, t_s)
+                # The frame period: from the previous frame to this one, drawing and writing included.
                 now = time.perf_counter()
-                dt = now - t0 + t_read_ms / 1e3
+                dt, prev = now - prev, now
                 ema_dt = dt if ema_dt is None else 0.9 * ema_dt + 0.1 * dt
                 fps = 1.0 / ema_dt if ema_dt > 0 else math.inf
                 timing = {"read": t_read_ms, **model_ms}
-                timing["total"] = dt * 1e3
+                timing["total"] = t_read_ms + (now - t0) * 1e3
                 det = Detection(src.name, prompt, name, grasps[:top_k], timing,
                                 _attention_for(pred, frame.shape[:2]), frame=i, tracked=tracked,
                                 track_status=tracker.status, fps=fps)

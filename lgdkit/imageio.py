@@ -320,6 +320,8 @@ class Source:
 
     def __init__(self, source: str | os.PathLike | None = None, camera: int | None = None):
         self.fps: float | None = None
+        self.image: np.ndarray | None = None
+        """The decoded picture when ``kind`` is "image" (read at once, so a bad file fails here)."""
         self._files: list[Path] = []
         self._stream = None
         if camera is not None:
@@ -345,7 +347,7 @@ class Source:
         else:
             self.kind = "image"
             self._files = [p]
-            self._image = read_image(p)  # a single image is decoded (and checked) at once
+            self.image = read_image(p)
 
     @property
     def is_stream(self) -> bool:
@@ -353,7 +355,7 @@ class Source:
 
     def __iter__(self) -> Iterator[tuple[str, np.ndarray]]:
         if self.kind == "image":
-            yield str(self._files[0]), self._image
+            yield str(self._files[0]), self.image
             return
         if self._stream is None:
             for f in self._files:

@@ -1,0 +1,91 @@
+"""The backend contract, run on the fake twin and on the pybullet sim."""
+
+import numpy as np
+import pytest
+
+from lgdkit.backends import Observation, available_robots, create_robot, load_profile
+from lgdkit.errors import BackendError, InputError
+
+
+def _ready(robot, name):
+    if name == "sim":
+        from lgdkit.scene.builder import sample_scene_spec
+        from lgdkit.scene.camera import sample_camera
+
+        rng = np.random.default_rng(3)
+        robot.world.load_scene(sample_scene_spec(rng, (2, 2), "plain"), sample_camera(rng, 224, "plain"))
+
+
+@pytest.mark.parametrize("name", ["fake", "sim"])
+def test_backend_contract(name):
+    robot = create_robot(name)
+    prof = robot.profile
+    with pytest.raises(BackendError, match="not connected"):
+        robot.arm.joint_state()
+    with robot:
+        assert robot.arm.is_connected and robot.gripper.is_connected and robot.camera.is_connected
+        _ready(robot, name)
+        home = np.asarray(prof.arm.home_rad)
+        st = robot.arm.joint_state()
+        assert st.positions_rad.shape == (7,) and st.velocities_rad_s.shape == (7,)
+        assert np.allclose(st.positions_rad, home, atol=1e-3)
+
+        obs = robot.camera.observe()
+        assert isinstance(obs, Observation)
+        h, w = obs.depth_m.shape
+        assert obs.rgb.shape == (h, w, 3) and obs.rgb.dtype == np.uint8
+        assert obs.depth_m.dtype == np.float32 and 0.1 < float(np.median(obs.depth_m)) < 2.0
+        assert obs.K.shape == (3, 3) and obs.K[2, 2] == 1.0
+        R = obs.T_base_camera[:3, :3]
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) == pytest.approx(1.0)
+        # The camera looks down at the table in front of the robot.
+        assert obs.T_base_camera[2, 2] < -0.8 and obs.T_base_camera[0, 3] > 0.2
+
+        goal = home + np.array([0.2, 0.1, 0.0, -0.1, 0.0, -0.1, 0.3])
+        traj = robot.arm.move_joints(goal)
+        assert traj.duration_s > 0.1
+        assert np.allclose(robot.arm.joint_positions(), goal, atol=0.01)
+        T = robot.arm.tcp_pose()
+        assert np.allclose(T[:3, 3], robot.arm.kinematics.fk(goal)[:3, 3], atol=0.01)
+        robot.home()
+
+        g = robot.gripper
+        st = g.open()
+        assert st.state == "reached" and g.width() == pytest.approx(prof.gripper.stroke_m, abs=2e-3)
+        st = g.move(0.03)
+        assert st.state == "reached" and st.width_m == pytest.approx(0.03, abs=2e-3)
+        st = g.close(force_n=20.0)
+        assert st.width_m < 2e-3 and st.state == "reached"
+        assert g.status().faults == ()
+    assert not robot.arm.is_connected and not robot.camera.is_connected
+    with pytest.raises(BackendError):
+        robot.camera.observe()
+
+
+def test_registry_and_profiles(tmp_path):
+    assert {"fake", "sim"} <= set(available_robots())
+    with pytest.raises(InputError, match="Unknown robot backend 'ur5'"):
+        create_robot("ur5")
+    with pytest.raises(InputError, match="not found"):
+        load_profile("no_such_robot")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[arm]\njoint_names = ["a"]\nhome_rad = [0.0]\nspeed = 3\n')
+    with pytest.raises(InputError, match="Unknown key"):
+        load_profile(bad)
+    inverted = tmp_path / "inverted.toml"
+    inverted.write_text('[arm]\njoint_names = ["a"]\nhome_rad = [0.0]\nposition_min_rad = [1.0]\n'
+                        'position_max_rad = [-1.0]\nvelocity_max_rad_s = [1.0]\nacceleration_max_rad_s2 = [1.0]\n'
+                        'jerk_max_rad_s3 = [1.0]\n')
+    with pytest.raises(BackendError, match="inverted"):
+        load_profile(inverted)
+
+
+def test_sim_can_gripper_drives_the_fingers():
+    robot = create_robot("sim", gripper="can")
+    with robot:
+        _ready(robot, "sim")
+        st = robot.gripper.move(0.04, speed_m_s=0.2)
+        assert st.state == "reached" and st.width_m == pytest.approx(0.04, abs=2e-3)
+        # The simulated fingers really moved (read from pybullet, not from the CAN status).
+        assert robot.world.finger_state()[0] == pytest.approx(0.04, abs=2e-3)
+        assert robot.gripper.device.commands_received >= 1

@@ -68,7 +68,7 @@ def test_contacts_found_on_rendered_masks_are_on_the_part_boundary(reference):
         s = ds[i]
         obj, _ = decode_seg(read_seg(s.seg))
         part = ds.target_mask(s)
-        lab = label_grasps(part, obj == s.target.object_id, obj < 0, np.random.default_rng(i))
+        lab = label_grasps(part, obj == s.target.object_id, np.random.default_rng(i), obj < 0)
         pad = np.pad(part, 1)
         for c in lab.contacts.reshape(-1, 2):
             ix, iy = int(np.floor(c[0])), int(np.floor(c[1]))
@@ -126,3 +126,13 @@ def test_split_restricts_targets_to_unseen_categories(tmp_path):
     assert summary["samples_total"] == len(ds) >= 1
     new = set(default_split()["new"])
     assert all(ds[i].split == "new" and ds[i].target.category in new for i in range(len(ds)))
+
+
+def test_lift_rate_replays_the_labels_of_generated_scenes(reference):
+    from lgdkit.data.synthetic import measure_lift_rate
+
+    n_first = sum(1 for line in (reference / "manifest.jsonl").read_text().splitlines()
+                  if json.loads(line)["scene_id"] == "0000000")
+    result = measure_lift_rate(1, seed=SEED, grasps_per_sample=1)
+    assert result["trials"] == n_first >= 1
+    assert result["lift_rate"] >= 0.5  # deterministic; labels of this scene mostly lift (0.83 over 30 scenes)

@@ -111,15 +111,18 @@ def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
         pts.shape[:-1])
 
 
-def label_grasps(part_mask: np.ndarray, object_mask: np.ndarray, free_mask: np.ndarray,
-                 rng: np.random.Generator, config: LabelConfig | None = None) -> GraspLabels:
+def label_grasps(part_mask: np.ndarray, object_mask: np.ndarray, rng: np.random.Generator,
+                 free_mask: np.ndarray | None = None, config: LabelConfig | None = None) -> GraspLabels:
     """Positive grasp rectangles on a target part (module docstring); masks are bool [H, W].
 
     part_mask: the target part; object_mask: the whole target object (for R); free_mask: pixels where a jaw
-    may go (no object). Returns up to ``config.max_grasps`` grasps sorted by T~, highest first.
+    may go (no object at all; default: everything outside ``object_mask``). Returns up to
+    ``config.max_grasps`` grasps sorted by T~, highest first.
     """
     cfg = config or LabelConfig()
     part_mask = np.asarray(part_mask, bool)
+    object_mask = np.asarray(object_mask, bool)
+    free_mask = ~object_mask if free_mask is None else np.asarray(free_mask, bool)
     ys, xs = np.nonzero(part_mask)
     if len(xs) < 4:
         return _empty()

@@ -26,7 +26,7 @@ class GripperConfig:
     mu: float = 1.5
     lift_m: float = 0.10
     success_lift_m: float = 0.05
-    clearance_m: float = 0.003
+    clearance_m: float = 0.001
     approach_m: float = 0.12
 
 

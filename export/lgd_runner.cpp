@@ -90,8 +90,8 @@ Image read_pnm(const std::string& path) {
     for (int c = 0; c < 3; ++c) {
       const int64_t i = p * channels + (channels == 3 ? c : 0);
       double v = bytes == 2 ? (raw[2 * i] << 8 | raw[2 * i + 1]) : raw[i];
-      // lgdkit.imageio: 16-bit is scaled by 1/257 (65535 -> 255); other maxvals are stretched to 255.
-      v = bytes == 2 ? v / 257.0 : (maxval == 255 ? v : v * 255.0 / static_cast<double>(maxval));
+      // As lgdkit.imageio (OpenCV) reads it: 16-bit samples / 257 (65535 -> 255); no stretching by maxval.
+      if (bytes == 2) v /= 257.0;
       img.rgb[static_cast<std::size_t>(p * 3 + c)] = static_cast<uint8_t>(std::lround(std::min(255.0, v)));
     }
   }

@@ -100,15 +100,18 @@ def run_runner(exe: Path, *args) -> subprocess.CompletedProcess:
     return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.parametrize("case", ["rgb8", "grey16"])
+@pytest.mark.parametrize("case", ["rgb8", "grey16", "rgb16-maxval1000"])
 def test_runner_prints_what_python_gets(runner, artifact, tmp_path, case):
     rng = np.random.default_rng(5)
     if case == "rgb8":
         img = write_pnm(tmp_path / "scene.ppm", rng.integers(0, 256, (31, 45, 3)))
         prompt, seed, top_k = "grasp the mug by its handle", 3, None
-    else:
+    elif case == "grey16":
         img = write_pnm(tmp_path / "scene.pgm", rng.integers(0, 65536, (40, 27)), maxval=65535)
         prompt, seed, top_k = 'greif den Becher – am "Henkel"', 0, 2
+    else:  # samples are taken as they are (no stretching to maxval), as OpenCV reads them
+        img = write_pnm(tmp_path / "scene.ppm", rng.integers(0, 1001, (12, 16, 3)), maxval=1000)
+        prompt, seed, top_k = "the 🍌, please", 11, None
     extra = [] if top_k is None else ["--top-k", top_k]
     res = run_runner(runner, artifact, img, prompt, "--seed", seed, "--threads", 1, *extra)
     assert res.returncode == 0, res.stderr
@@ -123,6 +126,8 @@ def test_runner_prints_what_python_gets(runner, artifact, tmp_path, case):
     assert json.dumps(want["grasps"], separators=(", ", ": ")) in line
     assert json.dumps(want["prompt"]) in line
     assert set(got["timing_ms"]) == {"read", "load", "forward", "total"}
+    if case != "rgb8":
+        return
     # The seed reaches the model: another seed, other grasps.
     other = json.loads(run_runner(runner, artifact, img, prompt, "--seed", seed + 1, "--threads", 1).stdout)
     assert other["grasps"][0]["x"] != got["grasps"][0]["x"]
@@ -147,8 +152,11 @@ def test_runner_user_errors(runner, artifact, tmp_path):
         ((artifact, img), "usage"),
         ((artifact, img, "grasp it", "--seed", "abc"), "integer"),
     ]
-    for args, words in cases:
-        res = run_runner(runner, *args)
-        assert res.returncode == 2, (args, res.stderr)
-        assert res.stderr.count("\n") == 1 and words in res.stderr, (args, res.stderr)
-        assert res.stdout == ""
+    # Started together: each run mostly waits for the dynamic loader to map libtorch.
+    procs = [subprocess.Popen([str(runner), *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for args, _ in cases]
+    for (args, words), proc in zip(cases, procs, strict=True):
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (args, err)
+        assert err.count("\n") == 1 and words in err, (args, err)
+        assert out == ""

@@ -109,8 +109,8 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
     The object's top is the 90th percentile height (base frame) of the depth points in the rectangle's
     central half; the table's is the 10th percentile over the whole rectangle (the jaws land beside the
     object). The pads go ``GRASP_DEPTH_M`` below the top (at most half the object's height), never lower
-    than ``z_min_m``. The closing axis is the rectangle's axis projected on the horizontal plane; the width
-    is the rectangle's ``w`` at the object's depth. Raises ``UnreachableError`` without valid depth.
+    than ``z_min_m``. The centre, closing axis and width come from casting the rectangle's centre and jaw
+    points onto the horizontal plane of the object's top. Raises ``UnreachableError`` without valid depth.
     """
     rect = np.asarray(rect, dtype=np.float64)
     depth = np.asarray(depth_m, dtype=np.float64)
@@ -130,15 +130,14 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
     table_z = float(np.percentile(whole[:, 2], 10))
     height = max(top_z - table_z, 0.0)
     z = max(top_z - min(GRASP_DEPTH_M, 0.5 * height), z_min_m)
-    # Centre and axis: the rectangle's centre and jaw points, back-projected at the object's depth.
+    # Centre and jaw points: the rectangle's pixels cast onto the horizontal plane of the object's top.
     x, y, w, _, th = rect[:5]
-    ii, jj = _rect_pixels(rect, depth.shape, 0.5)
-    d_obj = depth[ii, jj]
-    d_obj = d_obj[np.isfinite(d_obj) & (d_obj > 0)]
-    d_c = float(np.percentile(d_obj, 10)) if len(d_obj) else float(np.median(depth[depth > 0]))
     axis_px = np.array([np.cos(th), -np.sin(th)])
     uv = np.array([[x, y], [x, y] - axis_px * w / 2, [x, y] + axis_px * w / 2])
-    P = _backproject(uv, np.full(3, d_c), K) @ R.T + t
+    rays = _backproject(uv, np.ones(3), K) @ R.T
+    if np.any(rays[:, 2] > -1e-3):
+        raise UnreachableError("The camera looks too flat at the grasp to place it on the object.")
+    P = t + rays * ((top_z - t[2]) / rays[:, 2])[:, None]
     width = float(np.linalg.norm(P[2] - P[1]))
     axis = P[2] - P[1]
     axis[2] = 0.0
@@ -206,7 +205,8 @@ class OracleDetector:
         px_per_m = self._obs.K[1, 1] / d
         cfg = LabelConfig(jaw_px=max(PAD_WIDTH_M * px_per_m, 3.0), margin_px=max(0.006 * px_per_m, 2.0),
                           max_open_px=(self.stroke_m - 0.004) * px_per_m, max_grasps=self.samples)
-        labels = label_grasps(part_mask, obj, seg == 0, np.random.default_rng(self.seed), cfg)
+        labels = label_grasps(part_mask=part_mask, object_mask=obj, rng=np.random.default_rng(self.seed),
+                              free_mask=seg == 0, config=cfg)
         if len(labels.grasps):
             return np.concatenate([labels.grasps, labels.score[:, None]], axis=1).astype(np.float32)
         return principal_axis_grasp(part_mask, cfg.jaw_px, cfg.margin_px)[None]
@@ -380,7 +380,7 @@ def summarize(results: list[TrialResult]) -> dict:
 class _Recorder:
     """Renders a side view every few physics steps and writes it beside the annotated observation."""
 
-    def __init__(self, path: str, world, every_steps: int = 24, size=(320, 240)):
+    def __init__(self, path: str, world, every_steps: int = 30, size=(288, 216)):
         from lgdkit.imageio import VideoWriter
         from lgdkit.scene.camera import intrinsics, look_at
 

@@ -1,0 +1,145 @@
+"""The grasp loop: rectangle -> 6-DoF pose against synthetic ground truth, prompts, full sim trials."""
+
+import json
+
+import numpy as np
+import pytest
+
+from lgdkit.errors import InputError, ModelFileError, NotAvailableError
+from lgdkit.grasping import (
+    GRASP_DEPTH_M,
+    OracleDetector,
+    Truth,
+    flipped,
+    grasp_pose_from_rect,
+    parse_prompt,
+    principal_axis_grasp,
+    run_trial,
+    run_trials,
+    sample_trial_scene,
+)
+from lgdkit.scene.camera import intrinsics, look_at, project
+
+
+def _raycast_box_scene(K, T_base_camera, W, H, box_lo, box_hi):
+    """Depth (along the optical axis) of a table z = 0 with an axis-aligned box on it (its top face only)."""
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    rays_c = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    R, o = T_base_camera[:3, :3], T_base_camera[:3, 3]
+    rays = rays_c @ R.T  # base-frame direction per unit optical depth
+    depth = np.empty((H, W), np.float32)
+    t_top = (box_hi[2] - o[2]) / rays[..., 2]
+    p_top = o + t_top[..., None] * rays
+    on_top = np.all((p_top[..., :2] >= box_lo[:2]) & (p_top[..., :2] <= box_hi[:2]), axis=-1)
+    depth[:] = (0.0 - o[2]) / rays[..., 2]
+    depth[on_top] = t_top[on_top]
+    return depth
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.3])
+def test_grasp_pose_from_rect_matches_synthetic_truth(tilt):
+    W = H = 224
+    K = intrinsics(W, H, 50.0)
+    target = np.array([0.6, 0.05, 0.0])
+    eye = target + 0.55 * np.array([-np.sin(tilt), 0.0, np.cos(tilt)])
+    T_base_camera = look_at(eye, target, [1.0, 0.3, 0.0])
+    box_lo, box_hi = np.array([0.57, 0.02, 0.0]), np.array([0.63, 0.08, 0.05])
+    depth = _raycast_box_scene(K, T_base_camera, W, H, box_lo, box_hi)
+    # A grasp across the box top along base x, drawn where the top's centre projects.
+    cam = type("C", (), {"K": K, "T_world_camera": T_base_camera})
+    centre, end = project(cam, np.array([[0.6, 0.05, 0.05], [0.64, 0.05, 0.05]]))
+    d = end - centre
+    theta = np.arctan2(-d[1], d[0])
+    w = 2 * np.linalg.norm(d)
+    pose = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta, 1.0], depth, K, T_base_camera)
+    T = pose.T_base_tcp
+    assert np.allclose(T[:2, 3], [0.6, 0.05], atol=0.004)
+    assert T[2, 3] == pytest.approx(0.05 - GRASP_DEPTH_M, abs=0.004)
+    assert pose.top_z_m == pytest.approx(0.05, abs=0.003)
+    assert pose.width_m == pytest.approx(0.08, abs=0.004)
+    assert np.allclose(T[:3, 2], [0, 0, -1], atol=1e-9)  # approach straight down
+    assert abs(T[0, 0]) == pytest.approx(1.0, abs=0.01)  # closing along base x
+    R = T[:3, :3]
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) == pytest.approx(1.0)
+    assert np.allclose(flipped(T)[:3, 0], -T[:3, 0]) and np.allclose(flipped(T)[:3, 3], T[:3, 3])
+    # A thin object: the pads stop at the floor given, not in the table.
+    low = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta], depth, K, T_base_camera, z_min_m=0.04)
+    assert low.T_base_tcp[2, 3] == pytest.approx(0.04)
+
+
+def test_principal_axis_closes_across_the_narrow_side():
+    mask = np.zeros((100, 100), bool)
+    mask[45:55, 20:80] = True  # a bar along x: close along y (theta = +-pi/2)
+    g = principal_axis_grasp(mask, 8.0, 2.0)
+    assert g[:2] == pytest.approx([50.0, 50.0], abs=0.6)
+    assert abs(abs(g[4]) - np.pi / 2) < 1e-6 and g[2] == pytest.approx(14.0, abs=1.0)
+
+
+def test_parse_prompt_and_scene_for_prompt():
+    t = parse_prompt("Grasp the red mug by its handle")
+    assert (t.category, t.color, t.size, t.part) == ("mug", "red", None, "handle")
+    assert parse_prompt("pick up the small toy duck").category == "duck"
+    assert parse_prompt("pick up the small toy duck").size == "small"
+    with pytest.raises(InputError, match="names no object"):
+        parse_prompt("grasp the unicorn")
+    rng = np.random.default_rng(0)
+    spec, prompt, target, part = sample_trial_scene(rng, "cluttered", "hand me the blue knife")
+    assert len(spec.objects) >= 5
+    obj = spec.object(target)
+    assert (obj.category, obj.color) == ("knife", "blue")
+    assert part == 1  # the knife's grasp part: its handle
+    assert sum(o.category == "knife" and o.color == "blue" for o in spec.objects) == 1
+    spec, prompt, target, part = sample_trial_scene(np.random.default_rng(1), "single", None)
+    assert len(spec.objects) == 1 and target == spec.objects[0].id and prompt
+
+
+def test_one_full_sim_trial_through_the_cli(capsys):
+    from lgdkit.cli import main
+
+    rc = main(["grasp", "--backend", "sim", "grasp the red mug", "--detector", "oracle", "--json"])
+    assert rc == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    trial, summary = lines
+    assert trial["prompt"] == "grasp the red mug" and trial["target"] == "red mug"
+    assert trial["success"] is True and trial["failure"] is None and trial["lifted"] == "red mug"
+    assert trial["T_base_camera_source"] == "sim ground truth"
+    assert {"observe", "detect", "plan", "execute", "total", "sim"} <= set(trial["timings"])
+    assert summary["summary"] is True and summary["success_rate"] == 1.0 and summary["trials"] == 1
+
+
+class _WrongOracle(OracleDetector):
+    """Ground-truth grasps for an object other than the prompt's."""
+
+    def prepare(self, obs, truth):
+        from lgdkit.scene.objects import CATEGORIES
+
+        other = [i for i in self.world.object_ids() if i != truth.object_id][0]
+        part = CATEGORIES[self.world.built.spec.object(other).category].grasp_part_index
+        super().prepare(obs, Truth(other, part))
+
+
+def test_lifting_another_object_is_wrong_object():
+    from lgdkit.backends import create_robot
+
+    robot = create_robot("sim")
+    det = _WrongOracle()
+    with robot:
+        det.world = robot.world
+        res = run_trial(robot, det, trial=0, seed=5, scene="cluttered")
+    assert not res.success
+    assert res.failure == "wrong_object"
+    assert res.lifted and res.target not in res.lifted
+
+
+def test_can_gripper_trial_and_recording(tmp_path):
+    out = tmp_path / "trial.mp4"
+    res = run_trials("pick up the box", scene="single", seed=1, detector="oracle", gripper="can", record=str(out))
+    assert res[0].success, res[0]
+    assert out.stat().st_size > 10_000
+
+
+def test_model_detector_without_a_model_says_so():
+    with pytest.raises((ModelFileError, NotAvailableError), match="--detector oracle|not available"):
+        run_trials("grasp the red mug", detector="model", model="default")
+    with pytest.raises(InputError, match="backend 'fake'"):
+        run_trials("grasp the red mug", backend="fake", detector="oracle")

@@ -20,7 +20,7 @@ def _inside(mask, pts):
 def test_bar_grasps_close_across_it_with_contacts_on_its_edges():
     bar = _bar()
     cfg = LabelConfig(jaw_px=6, margin_px=3, max_open_px=40)
-    lab = label_grasps(bar, bar, np.random.default_rng(0), ~bar, cfg)
+    lab = label_grasps(bar, bar, ~bar, np.random.default_rng(0), cfg)
     g = lab.grasps
     assert 5 <= len(g) <= cfg.max_grasps
     assert _inside(bar, g[:, :2]).all()
@@ -42,7 +42,7 @@ def test_bar_grasps_close_across_it_with_contacts_on_its_edges():
 def test_score_is_the_paper_surrogate_with_normalised_torque_arm():
     """T~ = (cos a1 + cos a2) / R with R = 1 + |c - centroid| / sqrt(area / pi)."""
     bar = _bar()
-    lab = label_grasps(bar, bar, np.random.default_rng(1), ~bar, LabelConfig(min_score=0.0))
+    lab = label_grasps(bar, bar, ~bar, np.random.default_rng(1), LabelConfig(min_score=0.0))
     ys, xs = np.nonzero(bar)
     centroid = np.array([xs.mean() + 0.5, ys.mean() + 0.5])
     R = 1 + np.linalg.norm(lab.grasps[:, :2] - centroid, axis=1) / np.sqrt(bar.sum() / np.pi)
@@ -56,7 +56,7 @@ def test_no_grasp_where_a_jaw_would_hit_a_neighbour_or_the_gripper_is_too_small(
     neighbour = np.zeros_like(bar)
     neighbour[106:112, 60:100] = True  # touching the lower edge of the left half, inside the jaw margin
     free = ~(bar | neighbour)
-    lab = label_grasps(bar, bar, np.random.default_rng(2), free, LabelConfig(jaw_px=6, margin_px=3))
+    lab = label_grasps(bar, bar, free, np.random.default_rng(2), LabelConfig(jaw_px=6, margin_px=3))
     assert len(lab.grasps) > 0
     # no jaw (the rectangle's two short edges) may touch the neighbour; centres avoid its half of the bar
     c = grasp_corners(lab.grasps)
@@ -64,7 +64,7 @@ def test_no_grasp_where_a_jaw_would_hit_a_neighbour_or_the_gripper_is_too_small(
     jaws = np.concatenate([c[:, 1:2] + s * (c[:, 2:3] - c[:, 1:2]), c[:, 3:4] + s * (c[:, 0:1] - c[:, 3:4])], 1)
     assert not _inside(neighbour, jaws.reshape(-1, 2)).any()
     assert (lab.grasps[:, 0] > 97).all()
-    small = label_grasps(bar, bar, np.random.default_rng(2), ~bar, LabelConfig(max_open_px=12, margin_px=3))
+    small = label_grasps(bar, bar, ~bar, np.random.default_rng(2), LabelConfig(max_open_px=12, margin_px=3))
     assert len(small.grasps) == 0  # 10 px + 2 * 3 px margin does not fit a 12 px opening
 
 
@@ -78,7 +78,7 @@ def test_part_next_to_another_part_of_the_same_object_is_grasped_only_where_free
     handle[76:84, 84:110] = True
     handle &= ~body
     obj = body | handle
-    lab = label_grasps(handle, obj, np.random.default_rng(3), ~obj, LabelConfig(jaw_px=4, margin_px=2))
+    lab = label_grasps(handle, obj, ~obj, np.random.default_rng(3), LabelConfig(jaw_px=4, margin_px=2))
     assert len(lab.grasps) >= 3
     assert _inside(handle, lab.grasps[:, :2]).all()
     # across the handle (vertical axis), never along it into the body
@@ -88,8 +88,8 @@ def test_part_next_to_another_part_of_the_same_object_is_grasped_only_where_free
 
 def test_labels_are_deterministic_for_an_rng_and_empty_for_empty_masks():
     bar = _bar()
-    a = label_grasps(bar, bar, np.random.default_rng(9), ~bar)
-    b = label_grasps(bar, bar, np.random.default_rng(9), ~bar)
+    a = label_grasps(bar, bar, ~bar, np.random.default_rng(9))
+    b = label_grasps(bar, bar, ~bar, np.random.default_rng(9))
     np.testing.assert_array_equal(a.grasps, b.grasps)
     empty = np.zeros_like(bar)
-    assert label_grasps(empty, empty, np.random.default_rng(0), ~empty).grasps.shape == (0, 5)
+    assert label_grasps(empty, empty, ~empty, np.random.default_rng(0)).grasps.shape == (0, 5)

@@ -34,7 +34,7 @@ def test_labelled_grasps_lift_the_object_and_misplaced_ones_do_not():
         cfg = LabelConfig(jaw_px=0.02 * px_per_m, margin_px=0.008 * px_per_m, max_open_px=0.085 * px_per_m)
         for oid in (0, 1):
             om = seg // 16 == oid + 1
-            lab = label_grasps(om, om, np.random.default_rng(oid), seg == 0, cfg)
+            lab = label_grasps(om, om, seg == 0, np.random.default_rng(oid), cfg)
             assert len(lab.grasps) >= 2
             g = lab.grasps[0]
             centre, axis, width = grasp_to_world(g, camera, depth)

@@ -68,7 +68,7 @@ def test_contacts_found_on_rendered_masks_are_on_the_part_boundary(reference):
         s = ds[i]
         obj, _ = decode_seg(read_seg(s.seg))
         part = ds.target_mask(s)
-        lab = label_grasps(part, obj == s.target.object_id, np.random.default_rng(i), obj < 0)
+        lab = label_grasps(part, obj == s.target.object_id, obj < 0, np.random.default_rng(i))
         pad = np.pad(part, 1)
         for c in lab.contacts.reshape(-1, 2):
             ix, iy = int(np.floor(c[0])), int(np.floor(c[1]))

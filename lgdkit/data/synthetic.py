@@ -124,7 +124,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
         if prompt is None:
             continue
         z = float(np.median(depth[part_mask]))
-        labels = label_grasps(part_mask, obj_mask, rng, free, _label_config(cfg, camera.pixels_per_metre(z)))
+        labels = label_grasps(part_mask, obj_mask, free, rng, _label_config(cfg, camera.pixels_per_metre(z)))
         if len(labels.grasps) < cfg.min_grasps:
             continue
         text, template = prompt

@@ -46,7 +46,7 @@ Prompts (``prompts``)::
 
 Grasp labels (``grasps``)::
 
-    label_grasps(part_mask, object_mask, rng, free_mask=None, config=LabelConfig(...)) -> GraspLabels(grasps float32
+    label_grasps(part_mask, object_mask, free_mask | None, rng, config=LabelConfig(...)) -> GraspLabels(grasps float32
         [N,5] (x, y, w, h, theta_rad), score [N] (T~), contacts [N,2,2], cos_alpha [N,2], ...)
 
 Physical check (``gripper``)::

@@ -111,12 +111,12 @@ def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
         pts.shape[:-1])
 
 
-def label_grasps(part_mask: np.ndarray, object_mask: np.ndarray, rng: np.random.Generator,
-                 free_mask: np.ndarray | None = None, config: LabelConfig | None = None) -> GraspLabels:
+def label_grasps(part_mask: np.ndarray, object_mask: np.ndarray, free_mask: np.ndarray | None,
+                 rng: np.random.Generator, config: LabelConfig | None = None) -> GraspLabels:
     """Positive grasp rectangles on a target part (module docstring); masks are bool [H, W].
 
     part_mask: the target part; object_mask: the whole target object (for R); free_mask: pixels where a jaw
-    may go (no object at all; default: everything outside ``object_mask``). Returns up to
+    may go (no object at all; None: everything outside ``object_mask``). Returns up to
     ``config.max_grasps`` grasps sorted by T~, highest first.
     """
     cfg = config or LabelConfig()

@@ -1,3 +1,5 @@
+import struct
+
 import cv2
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from lgdkit.imageio import (
     open_camera,
     read_depth,
     read_image,
+    write_image,
 )
 
 
@@ -38,6 +41,26 @@ def test_jpeg_is_rgb(tmp_path):
     out = read_image(tmp_path / "r.jpg")
     assert out.shape == (40, 60, 3)
     assert out[..., 0].mean() > 200 and out[..., 2].mean() < 20
+
+
+def test_jpeg_exif_orientation_is_applied(tmp_path):
+    # A phone photo stored landscape with "rotate 90 degrees clockwise" (orientation 6) in its EXIF block.
+    bgr = np.zeros((20, 40, 3), np.uint8)
+    bgr[:, :10] = (0, 0, 255)  # red band on the left
+    jpeg = cv2.imencode(".jpg", bgr)[1].tobytes()
+    tiff = b"II*\x00" + struct.pack("<IH", 8, 1) + struct.pack("<HHII", 0x0112, 3, 1, 6) + struct.pack("<I", 0)
+    app1 = b"Exif\x00\x00" + tiff
+    (tmp_path / "phone.jpg").write_bytes(jpeg[:2] + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + jpeg[2:])
+    out = read_image(tmp_path / "phone.jpg")
+    assert out.shape == (40, 20, 3)
+    assert out[:5, :, 0].mean() > 200 and out[-5:, :, 0].mean() < 30  # the left band is now on top
+
+
+def test_write_image(tmp_path):
+    img = rgb_pattern()
+    np.testing.assert_array_equal(read_image(write_image(tmp_path / "sub" / "w.png", img)), img)
+    with pytest.raises(InputError, match="cannot write image"):
+        write_image(tmp_path / "w.gif", img)
 
 
 def test_grey_becomes_three_equal_channels(tmp_path):

@@ -1,8 +1,35 @@
-"""`lgdkit export`."""
+"""`lgdkit export`: a self-contained TorchScript artifact, checked against the eager model."""
 
-from lgdkit.cli._common import not_available
+from __future__ import annotations
+
+from lgdkit.cli._common import print_json
 
 
 def register(sub, verb: str, help_text: str) -> None:
     p = sub.add_parser(verb, help=help_text, description=help_text)
-    p.set_defaults(func=not_available(verb, "issue 4"))
+    p.add_argument("--model", default="default", help="'default' or a checkpoint directory")
+    p.add_argument("--out", default="export/lgd.ts", help="artifact path (default export/lgd.ts)")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps baked in (default: the model's)")
+    p.add_argument("--samples", type=int, default=None, help="grasp samples K baked in (default: the model's)")
+    p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"])
+    p.add_argument("--tolerance", type=float, default=1e-2, help="max |artifact - eager| allowed (pixels)")
+    p.add_argument("--text-weights", default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from lgdkit.export import export_model
+
+    rep = export_model(args.model, args.out, steps=args.steps, samples=args.samples, sampler=args.sampler,
+                       tolerance_px=args.tolerance, text_weights=args.text_weights)
+    if args.json:
+        print_json(rep)
+        return 0
+    print(f"wrote {rep['artifact']} ({rep['artifact_mb']} MB; {rep['sampler']}, {rep['steps']} steps, "
+          f"K={rep['samples']}); reloaded and checked against the eager model: max |diff| "
+          f"{rep['max_abs_diff']:.2e} <= {rep['tolerance']}")
+    print("next: cmake -S export -B export/build -DCMAKE_PREFIX_PATH=$(python -c 'import torch; "
+          "print(torch.utils.cmake_prefix_path)') && cmake --build export/build && "
+          f"export/build/lgd_runner {rep['artifact']} image.png \"grasp the mug\"")
+    return 0

@@ -81,8 +81,6 @@ def resolve_model_dir(name_or_path) -> Path:
     if not p.exists():
         raise ModelFileError(f"model '{name_or_path}' not found: pass 'default' or a checkpoint directory.")
     if p.is_file():
-        if p.suffix == ".ts":
-            raise ModelFileError(f"{p} is a TorchScript export: load it with torch.jit.load, not as a checkpoint.")
         raise ModelFileError(f"{p} is a file: a checkpoint is a directory with config.json and model.safetensors.")
     return p
 
@@ -109,6 +107,10 @@ def load_model(name_or_path="default", device: str = "cpu", text_weights: str | 
 
     from lgdkit.model.lgd import LGD
 
+    if str(name_or_path).endswith(".ts"):
+        from lgdkit.export import ExportedPredictor
+
+        return ExportedPredictor(name_or_path)  # a TorchScript export: same predict() contract
     model_dir = resolve_model_dir(name_or_path)
     cfg, _ = read_config(model_dir)
     if device == "cuda" and not torch.cuda.is_available():

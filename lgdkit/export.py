@@ -1,0 +1,168 @@
+"""``lgdkit export``: one self-contained TorchScript file for edge robots, checked against the eager model.
+
+The artifact's ``forward(image: Tensor[H, W, 3] uint8, prompt: str, seed: int = 0) -> Tensor[K, 6]`` runs the
+whole inference path inside TorchScript: WordPiece tokenizer, MiniLM, vision backbone, fusion, the DDIM (or
+DDPM) sampler with its counter-based noise, ranking, letterbox pre-processing and the mapping back to the
+original pixels. Rows are (x, y, w, h, θ, score), best first, in the convention of ``lgdkit detect --json``.
+``attention(image, prompt, seed)`` returns the prompt's attention map [H, W]. ``config.json``,
+``export.json`` (steps, samples, sampler) and ``lgdkit_version.txt`` travel in ``_extra_files``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Tuple
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from lgdkit import __version__
+from lgdkit.errors import ModelFileError
+
+log = logging.getLogger(__name__)
+EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
+
+
+class ExportedLGD(nn.Module):
+    """The scripted entry points around an ``LGDCore`` with fixed sampler settings."""
+
+    def __init__(self, core: nn.Module, steps: int, samples: int, ddpm: bool):
+        super().__init__()
+        self.core = core
+        self.steps = steps
+        self.samples = samples
+        self.ddpm = ddpm
+
+    def forward(self, image: Tensor, prompt: str, seed: int = 0) -> Tensor:
+        with torch.no_grad():
+            grasps, _ = self.core.infer(image, prompt, seed, self.steps, self.samples, self.ddpm)
+        return grasps
+
+    @torch.jit.export
+    def attention(self, image: Tensor, prompt: str, seed: int = 0) -> Tensor:
+        with torch.no_grad():
+            _, attn = self.core.infer(image, prompt, seed, self.steps, self.samples, self.ddpm)
+        return attn
+
+    @torch.jit.export
+    def infer(self, image: Tensor, prompt: str, seed: int = 0) -> Tuple[Tensor, Tensor]:
+        """Grasps [K, 6] and the attention map [H, W] in one pass."""
+        with torch.no_grad():
+            out = self.core.infer(image, prompt, seed, self.steps, self.samples, self.ddpm)
+        return out
+
+
+def sample_image(size: int = 224) -> np.ndarray:
+    """A deterministic test picture (gradient + two coloured blocks) for the self-check."""
+    y, x = np.mgrid[0:size, 0:size]
+    img = np.stack([x * 255 // size, y * 255 // size, np.full_like(x, 128)], -1).astype(np.uint8)
+    img[size // 3:size // 2, size // 5:size // 2] = (220, 30, 30)
+    img[size // 2:2 * size // 3, size // 2:4 * size // 5] = (30, 60, 220)
+    return img
+
+
+def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", steps: int | None = None,
+                 samples: int | None = None, sampler: str = "ddim", tolerance_px: float = 1e-2,
+                 text_weights: str | None = None, check_prompt: str = "grasp the red block") -> dict:
+    """Script, save (atomically), reload and check the artifact against the eager model.
+
+    Returns a report with the artifact path, size, the max |difference| of the check and timings.
+    Raises ``ModelFileError`` when the reloaded artifact differs from the eager model above ``tolerance_px``.
+    """
+    from lgdkit.model.io import load_model
+
+    if isinstance(model, str | Path):
+        name = str(model)
+        model = load_model(model, text_weights=text_weights)
+    else:
+        name = getattr(model, "model_dir", "in-memory")
+    model = model.cpu().eval()
+    cfg = model.cfg
+    steps = int(steps or cfg.steps)
+    samples = int(samples or cfg.samples)
+    ddpm = sampler == "ddpm"
+    t0 = time.perf_counter()
+    scripted = torch.jit.script(ExportedLGD(model.core, steps, samples, ddpm))
+    extra = {"config.json": json.dumps(cfg.to_dict(), sort_keys=True),
+             "export.json": json.dumps({"steps": steps, "samples": samples, "sampler": sampler, "model": name,
+                                        "image_size": cfg.image_size}),
+             "lgdkit_version.txt": __version__}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    try:
+        torch.jit.save(scripted, tmp, _extra_files=extra)
+        script_s = time.perf_counter() - t0
+        # self-check on the saved bytes, before the artifact replaces anything
+        reloaded, _ = load_exported(tmp)
+        img = sample_image(max(64, cfg.image_size))
+        worst = 0.0
+        for seed in (0, 1):
+            with torch.no_grad():
+                got = reloaded(torch.from_numpy(img), check_prompt, seed).numpy()
+            want = model.predict(img, check_prompt, samples=samples, steps=steps, seed=seed,
+                                 sampler=sampler).grasps
+            if got.shape != want.shape:
+                raise ModelFileError(f"export check failed: artifact returned {got.shape}, eager {want.shape}.")
+            worst = max(worst, float(np.abs(got - want).max()))
+        if not worst <= tolerance_px:
+            raise ModelFileError(f"export check failed: artifact differs from the eager model by {worst:.3g} "
+                                 f"(tolerance {tolerance_px}).")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return {"artifact": str(out), "artifact_mb": round(out.stat().st_size / 2**20, 1), "max_abs_diff": worst,
+            "tolerance": tolerance_px, "steps": steps, "samples": samples, "sampler": sampler, "model": name,
+            "script_and_save_s": round(script_s, 1), "lgdkit_version": __version__}
+
+
+def load_exported(path) -> tuple[torch.jit.ScriptModule, dict]:
+    """Load an lgdkit TorchScript export; ``ModelFileError`` for anything else (another model, a corrupt file)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path} not found: pass the .ts file written by `lgdkit export`.")
+    files = {k: "" for k in EXTRA_FILES}
+    try:
+        module = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
+    except Exception as err:  # torch raises RuntimeError / ValueError variants for non-TorchScript files
+        raise ModelFileError(f"{path} is not a TorchScript file ({err.__class__.__name__}).") from None
+    files = {k: v.decode("utf-8", "replace") if isinstance(v, bytes) else v for k, v in files.items()}
+    if not files["lgdkit_version.txt"] or not files["config.json"]:
+        raise ModelFileError(f"{path} is TorchScript but not an lgdkit export (no embedded lgdkit config).")
+    meta = {"config": json.loads(files["config.json"]), "export": json.loads(files["export.json"] or "{}"),
+            "lgdkit_version": files["lgdkit_version.txt"]}
+    return module, meta
+
+
+class ExportedPredictor:
+    """``predict(image, prompt, ...)`` over a TorchScript export, so detect and the robot loop can use one."""
+
+    def __init__(self, path):
+        self.module, self.meta = load_exported(path)
+        self.model_dir = str(path)
+        self._samples = int(self.meta["export"].get("samples", 8))
+
+    def encode_prompt(self, prompt: str):
+        return prompt  # the artifact encodes the prompt itself
+
+    def predict(self, image, prompt: str, samples=None, steps=None, seed=0, top_k=None, sampler=None,
+                prompt_cache=None):
+        from lgdkit.model.lgd import Prediction
+
+        t0 = time.perf_counter()
+        img = torch.as_tensor(np.ascontiguousarray(image))
+        seed = 0 if seed is None else int(seed)
+        with torch.no_grad():
+            g, attn = self.module.infer(img, prompt, seed)
+            g, attn = g.numpy().astype(np.float32), attn.numpy().astype(np.float32)
+        if top_k is not None:
+            g = g[:top_k]
+        return Prediction(g, attn, {"total": (time.perf_counter() - t0) * 1e3})

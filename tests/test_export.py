@@ -1,0 +1,54 @@
+"""TorchScript export: self-contained, checked against eager, refuses foreign files."""
+
+import numpy as np
+import pytest
+import torch
+
+from lgdkit.errors import ModelFileError
+from lgdkit.export import export_model, load_exported, sample_image
+from lgdkit.model.config import make_config
+from lgdkit.model.io import load_model, write_model_dir
+from lgdkit.model.lgd import LGD
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    d = tmp_path_factory.mktemp("m") / "ckpt"
+    write_model_dir(LGD(make_config("tiny")), d)
+    return d
+
+
+def test_export_reloads_with_torch_alone_and_matches_eager(tiny_ckpt, tmp_path):
+    rep = export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=3, samples=4)
+    assert rep["max_abs_diff"] <= 1e-2 and rep["artifact_mb"] > 0
+    # plain torch.jit.load, no lgdkit needed to run it
+    files = {"config.json": "", "lgdkit_version.txt": "", "export.json": ""}
+    m = torch.jit.load(str(tmp_path / "lgd.ts"), _extra_files=files)
+    assert b'"image_size": 64' in files["config.json"] and files["lgdkit_version.txt"]
+    img = np.random.default_rng(1).integers(0, 255, (120, 90, 3), dtype=np.uint8)
+    out = m(torch.from_numpy(img), "grasp the green mug", 5)
+    assert out.shape == (4, 6) and torch.all(out[:-1, 5] >= out[1:, 5])
+    eager = load_model(tiny_ckpt).predict(img, "grasp the green mug", samples=4, steps=3, seed=5).grasps
+    np.testing.assert_allclose(out.numpy(), eager, atol=1e-3)
+    # the predictor wrapper gives the same through the load_model entry point
+    pred = load_model(str(tmp_path / "lgd.ts")).predict(img, "grasp the green mug", seed=5)
+    np.testing.assert_allclose(pred.grasps, eager, atol=1e-3)
+    assert pred.attention.shape == (120, 90)
+
+
+def test_foreign_and_corrupt_ts_files_are_refused(tmp_path):
+    class Other(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return x
+
+    torch.jit.save(torch.jit.script(Other()), str(tmp_path / "other.ts"))
+    with pytest.raises(ModelFileError, match="not an lgdkit export"):
+        load_exported(tmp_path / "other.ts")
+    (tmp_path / "bad.ts").write_bytes(b"garbage")
+    with pytest.raises(ModelFileError, match="not a TorchScript file"):
+        load_exported(tmp_path / "bad.ts")
+
+
+def test_sample_image_is_deterministic():
+    assert np.array_equal(sample_image(64), sample_image(64))

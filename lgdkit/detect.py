@@ -393,6 +393,8 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                     log.info("frame %d: %.1f FPS (%s)", i, fps, tracker.status)
                     last_log = now
                 yield det
+        if n == 0 and max_frames != 0:
+            raise InputError(f"{src.name} delivered no frames OpenCV can decode.")
     finally:
         if writer is not None:
             writer.close()

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -159,6 +160,28 @@ def write_image(path: str | os.PathLike, image_rgb: np.ndarray) -> Path:
     return p
 
 
+@contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's and FFmpeg's own messages (e.g. "moov atom not found") while a capture opens.
+
+    They are printed by native code straight to file descriptor 2, so the descriptor itself is pointed at
+    /dev/null for that moment; the typed error then says what went wrong, once.
+    """
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    sys.stderr.flush()
+    saved_fd = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    try:
+        yield
+    finally:
+        os.dup2(saved_fd, 2)
+        os.close(saved_fd)
+        os.close(devnull)
+        cv2.utils.logging.setLogLevel(level)
+
+
 class VideoReader:
     """Frames of a video file as ``uint8 [H, W, 3]`` RGB. Iterate it; use as a context manager."""
 
@@ -169,8 +192,10 @@ class VideoReader:
         if p.stat().st_size == 0:
             raise InputError(f"video file is empty (0 bytes): {p}")
         self.path = p
-        self._cap = cv2.VideoCapture(str(p))
-        if not self._cap.isOpened():
+        with _quiet_opencv():
+            self._cap = cv2.VideoCapture(str(p))
+            opened = self._cap.isOpened()
+        if not opened:
             raise InputError(f"{p} is not a video OpenCV can decode.")
         fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps and fps > 0 else 30.0
@@ -247,17 +272,6 @@ class VideoWriter:
 
     def __exit__(self, *exc):
         self.close()
-
-
-@contextmanager
-def _quiet_opencv():
-    # OpenCV logs its own multi-line warnings when a camera index does not open; the typed error says it once.
-    level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
-    try:
-        yield
-    finally:
-        cv2.utils.logging.setLogLevel(level)
 
 
 def _open_capture(index: int) -> cv2.VideoCapture:

@@ -264,6 +264,7 @@ def bad_inputs(tmp_path):
     (tmp_path / "notes.png").write_text("not an image")
     cv2.imwrite(str(tmp_path / "one.png"), np.zeros((1, 1, 3), np.uint8))
     (tmp_path / "nothing").mkdir()
+    (tmp_path / "notes.mp4").write_text("not a video")
     (tmp_path / "bad.jsonl").write_text('{"image": "good.png", "prompt": "x"}\n{oops\n')
     return {
         "missing": ([tmp_path / "missing.png", "grasp it"], "not found"),
@@ -278,14 +279,16 @@ def bad_inputs(tmp_path):
         "out type": ([good, "grasp it", "--out", tmp_path / "o.mp4"], "picture path"),
         "attention without out": ([good, "grasp it", "--attention"], "give --out"),
         "bad batch line": (["--batch", tmp_path / "bad.jsonl"], "bad.jsonl:2: not valid JSON"),
+        "not a video": ([tmp_path / "notes.mp4", "grasp it"], "not a video"),
         "top-k": ([good, "grasp it", "--top-k", 0], "--top-k must be at least 1"),
         "steps": ([good, "grasp it", "--steps", -2], "--steps must be at least 1"),
     }
 
 
-def test_bad_input_is_one_line_exit_2_before_loading_the_model(tmp_path, capsys, fake):
+def test_bad_input_is_one_line_exit_2_before_loading_the_model(tmp_path, capfd, fake):
+    # capfd: what native code (OpenCV, FFmpeg) prints to the file descriptors counts too.
     for case, (argv, words) in bad_inputs(tmp_path).items():
-        rc, out, err = run_cli(capsys, *argv)
+        rc, out, err = run_cli(capfd, *argv)
         assert rc == 2, case
         assert err.count("\n") == 1 and words in err and "Traceback" not in err, (case, err)
         assert out == ""

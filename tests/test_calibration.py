@@ -355,3 +355,48 @@ def test_not_json_and_missing_files(tmp_path):
         load_calibration(bad)
     with pytest.raises(InputError, match="does not exist"):
         load_calibration(tmp_path / "none.json")
+
+
+# -- a live rig on lgdkit's backend layer (the fake robot: Ruckig moves, profile kinematics, safety checks) --
+class HomographyCamera:
+    """A camera on the flange of ``arm`` (``read()`` like lgdkit.imageio.Camera) seeing a board fixed in base."""
+
+    def __init__(self, arm, X, Y):
+        self.arm, self.X, self.Y = arm, X, Y
+
+    def read(self):
+        return render_board(inv_T(self.X) @ inv_T(self.arm.tcp_pose()) @ self.Y)
+
+
+def test_backend_rig_on_the_fake_robot_and_saved_views(tmp_path):
+    from lgdkit.backends import create_robot
+    from lgdkit.calibration.pipeline import BackendRig, collect_views, read_pose_csv, write_views
+
+    rng = np.random.default_rng(11)
+    robot = create_robot("fake", "iiwa_2f85_sim")
+    with robot:
+        kin, home = robot.arm.kinematics, np.asarray(robot.profile.arm.home_rad)
+        X = make_T(cv2.Rodrigues(np.array([0.0, 0.0, 0.3]))[0], [0.05, 0.0, 0.02])  # T_tcp_camera
+        T_cb0 = board_in_camera(np.random.default_rng(0))
+        Y = kin.fk(home) @ X @ T_cb0  # the board where the camera sees it from home
+        targets = []
+        while len(targets) < 8:
+            lim = robot.arm.limits
+            q = np.clip(home + rng.uniform(-0.25, 0.25, size=7), lim.position_min_rad + 0.05,
+                        lim.position_max_rad - 0.05)
+            T = kin.fk(q)
+            px = project_points(inv_T(X) @ inv_T(T) @ Y, board_corners_m(SPEC), K_TRUE, np.zeros(5))
+            if px.min() > 20 and px[:, 0].max() < SIZE[0] - 20 and px[:, 1].max() < SIZE[1] - 20:
+                targets.append(T)
+        rig = BackendRig(robot.arm, HomographyCamera(robot.arm, X, Y), robot.profile.name)
+        views, skipped = collect_views(rig, targets)
+    assert len(views) == 8 and not skipped
+    for v, T in zip(views, targets):
+        assert transform_error(v.T_base_flange, T)[0] < 1.0  # the arm got there (its reported pose is used)
+    res = calibrate_views(views, SPEC, "eye-in-hand", rig.robot_profile, flange_link="gripper_tcp")
+    dt, dr = transform_error(res.T, X)
+    assert dt < 2.0 and dr < 0.2
+    # Saved views re-read by the files backend give the same calibration.
+    again = calibrate_views(read_pose_csv(write_views(views, tmp_path / "v"), tmp_path / "v"), SPEC,
+                            "eye-in-hand", rig.robot_profile)
+    assert transform_error(again.T, res.T)[0] < 0.05

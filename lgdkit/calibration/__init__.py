@@ -15,7 +15,16 @@ from lgdkit.calibration.board import BoardSpec, load_board_spec, make_board, mak
 from lgdkit.calibration.detect import BoardDetection, BoardDetector, estimate_board_pose
 from lgdkit.calibration.handeye import ALL_METHODS, MODES, HandEyeSolution, check_motion_diversity, solve_hand_eye
 from lgdkit.calibration.intrinsics import DISTORTION_MODELS, IntrinsicsResult, calibrate_intrinsics
-from lgdkit.calibration.pipeline import CalibrationRig, View, calibrate_views, collect_views, read_pose_csv
+from lgdkit.calibration.pipeline import (
+    BackendRig,
+    CalibrationRig,
+    View,
+    calibrate_views,
+    collect_views,
+    read_pose_csv,
+    read_pose_targets,
+    write_views,
+)
 from lgdkit.calibration.result import (
     CalibrationResult,
     load_calibration,
@@ -50,14 +59,18 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
               seed: int = 0, board: str | Path | BoardSpec | None = None, poses: str | Path | None = None,
               images: str | Path | None = None, robot_profile: str | None = None, method: str = "auto",
               distortion: str = "radial", intrinsics: str | Path | None = None, joint_intrinsics: bool = True,
-              min_views: int = 5) -> dict:
+              min_views: int = 5, robot_backend: str = "sim", targets: str | Path | None = None,
+              camera: int | None = None, settle_s: float = 0.5, save_views: str | Path | None = None) -> dict:
     """Run a camera-robot calibration and write its file; returns the file's content (+ ``out`` and, in sim,
     ``error_vs_truth``).
 
     ``backend``: ``"sim"`` (the lgdkit sim robot of profile ``robot_profile``, default ``iiwa_2f85_sim``,
     moves the board or camera through ``n_views`` generated poses) or ``"files"`` (``poses`` CSV + ``images``
-    folder; ``robot_profile`` names the robot they come from). ``intrinsics``: a file
-    whose K / dist are used as they are (else they are calibrated from the same views).
+    folder; ``robot_profile`` names the robot they come from) or ``"robot"`` (a live robot: the registered
+    backend family ``robot_backend`` with profile ``robot_profile`` moves through the flange poses of the
+    ``targets`` CSV; images from OpenCV camera index ``camera``, else from the robot's camera backend).
+    ``intrinsics``: a file whose K / dist are used as they are (else they are calibrated from the same views).
+    ``save_views``: also write the captured images and poses there (a CSV the files backend re-reads).
     """
     if mode not in MODES:
         raise InputError(f"--mode must be eye-to-hand or eye-in-hand, got '{mode}'.")
@@ -76,6 +89,8 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
             if intrinsics is not None:
                 K, dist, _ = load_intrinsics(intrinsics, expect_size=(scene.camera.width, scene.camera.height))
             views, skipped = collect_views(scene, generate_targets(scene, n_views, seed=seed))
+            if save_views is not None:
+                write_views(views, save_views)
             result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, dist=dist, skipped=skipped,
                                      flange_link=scene.pose_link, **kwargs)
             truth = error_vs_truth(result, scene.X, scene.camera.K)
@@ -89,14 +104,44 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
         if intrinsics is not None:
             K, dist, _ = load_intrinsics(intrinsics, expect_size=(views[0].image.shape[1], views[0].image.shape[0]))
         result = calibrate_views(views, spec, mode, robot_profile, K=K, dist=dist, **kwargs)
+    elif backend == "robot":
+        result = _calibrate_live(robot_backend, robot_profile, targets, camera, settle_s, save_views, intrinsics,
+                                 spec, mode, kwargs)
     else:
-        raise InputError(f"Unknown calibration backend '{backend}' (sim, or files with --poses/--images).")
+        raise InputError(f"Unknown calibration backend '{backend}' (sim, files or robot).")
     report = result.to_dict()
     if out is not None:
         report["out"] = str(save_calibration(out, result))
     if truth is not None:
         report["error_vs_truth"] = truth
     return report
+
+
+def _calibrate_live(robot_backend, robot_profile, targets, camera, settle_s, save_views, intrinsics, spec, mode,
+                    kwargs) -> CalibrationResult:
+    from lgdkit.backends import create_robot
+    from lgdkit.imageio import Camera
+
+    if targets is None:
+        raise InputError("A live calibration needs --targets CSV (flange poses x_m,y_m,z_m,qx,qy,qz,qw).")
+    poses = read_pose_targets(targets)
+    robot = create_robot(robot_backend, robot_profile or "iiwa_2f85_sim")
+    cam = Camera(camera) if camera is not None else None
+    try:
+        with robot:
+            rig = BackendRig(robot.arm, cam if cam is not None else robot.camera, robot.profile.name,
+                             settle_s=settle_s, flush_frames=3 if cam is not None else 0)
+            views, skipped = collect_views(rig, poses)
+    finally:
+        if cam is not None:
+            cam.close()
+    if save_views is not None:
+        write_views(views, save_views)
+    K = dist = None
+    if intrinsics is not None and views:
+        K, dist, _ = load_intrinsics(intrinsics, expect_size=(views[0].image.shape[1], views[0].image.shape[0]))
+    return calibrate_views(views, spec, mode, robot.profile.name, K=K, dist=dist, skipped=skipped,
+                           flange_link=robot.profile.arm.tcp_link, **kwargs)
 
 
 def calibrate_camera(images: str | Path, out: str | Path | None = None, board: str | Path | BoardSpec | None = None,
@@ -148,7 +193,8 @@ __all__ = [
     "BoardDetection", "BoardDetector", "estimate_board_pose",
     "IntrinsicsResult", "calibrate_intrinsics", "DISTORTION_MODELS",
     "HandEyeSolution", "solve_hand_eye", "check_motion_diversity", "ALL_METHODS", "MODES",
-    "View", "CalibrationRig", "collect_views", "read_pose_csv", "calibrate_views",
+    "View", "CalibrationRig", "BackendRig", "collect_views", "read_pose_csv", "read_pose_targets", "write_views",
+    "calibrate_views",
     "CalibrationResult", "save_calibration", "load_calibration", "save_intrinsics", "load_intrinsics",
     "calibrate", "calibrate_camera",
 ]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol, Sequence
@@ -21,8 +22,8 @@ from lgdkit.calibration.detect import MIN_CORNERS, BoardDetector, estimate_board
 from lgdkit.calibration.handeye import MIN_HAND_EYE_VIEWS, check_mode, frame_names, solve_hand_eye
 from lgdkit.calibration.intrinsics import DISTORTION_MODELS, calibrate_intrinsics
 from lgdkit.calibration.result import CalibrationResult, now_iso
-from lgdkit.calibration.se3 import is_rigid, make_T, quat_xyzw_to_R
-from lgdkit.errors import BackendError, CalibrationError, InputError
+from lgdkit.calibration.se3 import R_to_quat_xyzw, is_rigid, make_T, quat_xyzw_to_R
+from lgdkit.errors import BackendError, CalibrationError, InputError, UnreachableError
 from lgdkit.logutil import progress
 
 log = logging.getLogger(__name__)
@@ -78,6 +79,91 @@ def collect_views(rig: CalibrationRig, targets: Sequence[np.ndarray]) -> tuple[l
     return views, skipped
 
 
+class BackendRig:
+    """A live rig from lgdkit's backend layer, for real robots (and any registered backend).
+
+    ``arm``: an :class:`lgdkit.backends.ArmBackend` (its IK, Ruckig moves and safety checks; the "flange" is the
+    profile's ``tcp_link``, the pose ``arm.tcp_pose()`` reports). ``camera``: a
+    :class:`lgdkit.backends.CameraBackend` (``observe().rgb``) or anything with ``read()`` -> RGB, such as
+    :class:`lgdkit.imageio.Camera` (an OpenCV capture). ``settle_s``: wait after each move (a real arm rings
+    for a moment); ``flush_frames``: frames dropped before the one kept (OpenCV captures buffer old frames).
+    """
+
+    def __init__(self, arm, camera, robot_profile: str, settle_s: float = 0.0, flush_frames: int = 0):
+        self.arm, self.camera, self.robot_profile = arm, camera, robot_profile
+        self.settle_s, self.flush_frames = settle_s, flush_frames
+
+    def move_to(self, T_base_flange: np.ndarray) -> None:
+        T = np.asarray(T_base_flange, np.float64)
+        try:
+            q = self.arm.kinematics.ik(T, self.arm.joint_positions())
+        except UnreachableError:  # not from here; from home (a different arm configuration), or give up
+            q = self.arm.kinematics.ik(T, np.asarray(self.arm.profile.arm.home_rad, np.float64))
+        self.arm.move_joints(q)
+        if self.settle_s > 0:
+            time.sleep(self.settle_s)
+
+    def flange_pose(self) -> np.ndarray:
+        return self.arm.tcp_pose()
+
+    def capture(self) -> np.ndarray:
+        if hasattr(self.camera, "observe"):
+            return self.camera.observe().rgb
+        frame = None
+        for _ in range(self.flush_frames + 1):
+            frame = self.camera.read()
+        if frame is None:
+            raise BackendError("The camera delivered no frame.")
+        return frame
+
+
+def read_pose_targets(targets_csv: str | Path) -> list[np.ndarray]:
+    """Flange target poses (columns x_m, y_m, z_m, qx, qy, qz, qw; robot base frame) for a live calibration."""
+    targets_csv = Path(targets_csv)
+    if not targets_csv.is_file():
+        raise InputError(f"Target pose file '{targets_csv}' does not exist.")
+    out = []
+    with targets_csv.open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in POSE_CSV_COLUMNS[1:] if c not in (reader.fieldnames or [])]
+        if missing:
+            raise InputError(f"Target pose file '{targets_csv}' lacks columns {', '.join(missing)}.")
+        for line, row in enumerate(reader, start=2):
+            out.append(_row_pose(row, targets_csv, line))
+    if not out:
+        raise InputError(f"Target pose file '{targets_csv}' has no poses.")
+    return out
+
+
+def _row_pose(row: dict, path: Path, line: int) -> np.ndarray:
+    try:
+        t = [float(row[c]) for c in ("x_m", "y_m", "z_m")]
+        q = [float(row[c]) for c in ("qx", "qy", "qz", "qw")]
+    except (TypeError, ValueError):
+        raise InputError(f"Pose file '{path}' line {line}: a pose value is not a number.") from None
+    if not np.all(np.isfinite(t + q)) or np.linalg.norm(q) < 1e-6:
+        raise InputError(f"Pose file '{path}' line {line}: the pose is not finite or the quaternion is zero.")
+    return make_T(quat_xyzw_to_R(q), t)
+
+
+def write_views(views: Sequence[View], folder: str | Path) -> Path:
+    """Save views as images + ``poses.csv`` (the format :func:`read_pose_csv` reads); returns the CSV path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "poses.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(POSE_CSV_COLUMNS)
+        for k, v in enumerate(views):
+            name = v.name if v.name.endswith(".png") else f"{v.name or f'view_{k:02d}'}.png"
+            img = v.image if v.image.ndim == 2 else cv2.cvtColor(v.image, cv2.COLOR_RGB2BGR)
+            if not cv2.imwrite(str(folder / name), img):
+                raise InputError(f"Cannot write '{folder / name}'.")
+            T = np.asarray(v.T_base_flange, np.float64)
+            w.writerow([name, *(f"{x:.9f}" for x in T[:3, 3]), *(f"{x:.9f}" for x in R_to_quat_xyzw(T[:3, :3]))])
+    return path
+
+
 def read_pose_csv(poses_csv: str | Path, images_dir: str | Path) -> list[View]:
     """Views from a CSV of flange poses (columns :data:`POSE_CSV_COLUMNS`: image file name relative to
     ``images_dir``, position in metres, quaternion x y z w, all in the robot base frame) and its images."""
@@ -94,19 +180,12 @@ def read_pose_csv(poses_csv: str | Path, images_dir: str | Path) -> list[View]:
             raise InputError(f"Pose file '{poses_csv}' lacks columns {', '.join(missing)} (needs "
                              f"{','.join(POSE_CSV_COLUMNS)}).")
         for line, row in enumerate(reader, start=2):
-            try:
-                t = [float(row[c]) for c in ("x_m", "y_m", "z_m")]
-                q = [float(row[c]) for c in ("qx", "qy", "qz", "qw")]
-            except (TypeError, ValueError):
-                raise InputError(f"Pose file '{poses_csv}' line {line}: a pose value is not a number.") from None
-            if not np.all(np.isfinite(t + q)) or np.linalg.norm(q) < 1e-6:
-                raise InputError(f"Pose file '{poses_csv}' line {line}: the pose is not finite or the "
-                                 "quaternion is zero.")
+            T = _row_pose(row, poses_csv, line)
             image_path = images_dir / row["image"]
             bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
             if bgr is None:
                 raise InputError(f"Pose file '{poses_csv}' line {line}: cannot read image '{image_path}'.")
-            views.append(View(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), make_T(quat_xyzw_to_R(q), t), row["image"]))
+            views.append(View(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), T, row["image"]))
     if not views:
         raise InputError(f"Pose file '{poses_csv}' has no poses.")
     return views
@@ -219,5 +298,5 @@ def calibrate_views(views: Sequence[View], spec: BoardSpec, mode: str, robot_pro
         board=asdict(spec), date=now_iso(), flange_link=flange_link)
 
 
-__all__ = ["View", "CalibrationRig", "collect_views", "read_pose_csv", "calibrate_views", "frame_names",
-           "POSE_CSV_COLUMNS", "FREE_DIST"]
+__all__ = ["View", "CalibrationRig", "BackendRig", "collect_views", "read_pose_csv", "read_pose_targets",
+           "write_views", "calibrate_views", "frame_names", "POSE_CSV_COLUMNS", "FREE_DIST"]

@@ -3,6 +3,7 @@
     lgdkit calibrate board --out calib/board.png [--squares 7x5 --square-mm 40 --marker-mm 30]
     lgdkit calibrate --backend sim [--mode eye-to-hand|eye-in-hand] [--views N] [--out calib/sim.json] [--json]
     lgdkit calibrate --poses poses.csv --images DIR --robot PROFILE [--mode ...] [--out FILE]
+    lgdkit calibrate --backend robot --robot-backend NAME --robot PROFILE --targets targets.csv [--camera 0]
     lgdkit calibrate intrinsics --images DIR [--out calib/camera.json]
 """
 
@@ -25,8 +26,9 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("--dictionary", default="DICT_5X5_100", help="ArUco dictionary (default DICT_5X5_100)")
     g.add_argument("--px-per-mm", type=float, default=10.0, help="print resolution (default 10 = 254 dpi)")
     g = p.add_argument_group("calibration")
-    g.add_argument("--backend", default=None, choices=["sim", "files"],
-                   help="sim (pybullet rig), or files (--poses + --images); default: files if --poses, else sim")
+    g.add_argument("--backend", default=None, choices=["sim", "files", "robot"],
+                   help="sim (pybullet rig), files (--poses + --images) or robot (a live backend, --targets); "
+                        "default: files if --poses, else sim")
     g.add_argument("--mode", default="eye-to-hand", choices=["eye-to-hand", "eye-in-hand"],
                    help="eye-to-hand: fixed camera, board on the flange; eye-in-hand: camera on the flange")
     g.add_argument("--views", type=int, default=15, help="number of robot poses in sim (default 15)")
@@ -44,6 +46,12 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("--intrinsics", default=None, help="use K/dist from this intrinsics or calibration file")
     g.add_argument("--no-joint-intrinsics", action="store_true",
                    help="do not refine K together with the hand-eye transform")
+    g.add_argument("--robot-backend", default="sim", help="live: registered robot backend family (default sim)")
+    g.add_argument("--targets", default=None, help="live: CSV of flange target poses x_m,y_m,z_m,qx,qy,qz,qw")
+    g.add_argument("--camera", type=int, default=None,
+                   help="live: OpenCV camera index (default: the robot backend's own camera)")
+    g.add_argument("--settle-s", type=float, default=0.5, help="live: wait after each move (default 0.5 s)")
+    g.add_argument("--save-views", default=None, help="also write the captured images + poses.csv here")
     g.add_argument("--json", action="store_true", help="print the result as one JSON line")
     p.set_defaults(func=run)
 
@@ -103,7 +111,9 @@ def run(args) -> int:
     report = calibration.calibrate(
         backend=backend, mode=args.mode, n_views=args.views, out=args.out, seed=args.seed, board=args.board,
         poses=args.poses, images=args.images, robot_profile=args.robot, method=args.method,
-        distortion=args.distortion, intrinsics=args.intrinsics, joint_intrinsics=not args.no_joint_intrinsics)
+        distortion=args.distortion, intrinsics=args.intrinsics, joint_intrinsics=not args.no_joint_intrinsics,
+        robot_backend=args.robot_backend, targets=args.targets, camera=args.camera, settle_s=args.settle_s,
+        save_views=args.save_views)
     if args.json:
         print_json(report)
     else:

@@ -100,14 +100,14 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     Raises InputError for a missing, empty, non-image or too-small file.
     """
     p, data = _read_bytes(path, "image")
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    with _quiet_opencv():  # a truncated TIFF makes libtiff log several lines; the InputError says it once
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        if img is not None and data[:2].tobytes() == b"\xff\xd8" and img.dtype == np.uint8 and img.ndim == 3:
+            # IMREAD_UNCHANGED ignores EXIF orientation; IMREAD_COLOR applies it (phone photos).
+            oriented = cv2.imdecode(data, cv2.IMREAD_COLOR)
+            img = img if oriented is None else oriented
     if img is None or img.size == 0:
         raise InputError(f"{p} is not an image OpenCV can decode (PNG, JPEG, BMP, TIFF, PPM, WebP).")
-    if data[:2].tobytes() == b"\xff\xd8" and img.dtype == np.uint8 and img.ndim == 3:
-        # IMREAD_UNCHANGED ignores EXIF orientation; IMREAD_COLOR applies it (phone photos).
-        oriented = cv2.imdecode(data, cv2.IMREAD_COLOR)
-        if oriented is not None:
-            img = oriented
     _check_size(img, str(p))
     return to_rgb8(img, str(p))
 
@@ -125,7 +125,8 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
         except (ValueError, OSError) as err:
             raise InputError(f"{p} is not a plain .npy array: {err}") from None
     else:
-        arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        with _quiet_opencv():
+            arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
         if arr is None:
             raise InputError(f"{p} is not a depth image OpenCV can decode (16-bit PNG/TIFF in mm, or .npy).")
         if arr.dtype == np.uint8:

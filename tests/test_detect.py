@@ -265,11 +265,14 @@ def bad_inputs(tmp_path):
     cv2.imwrite(str(tmp_path / "one.png"), np.zeros((1, 1, 3), np.uint8))
     (tmp_path / "nothing").mkdir()
     (tmp_path / "notes.mp4").write_text("not a video")
+    tiff = cv2.imencode(".tiff", np.full((40, 40, 3), 7, np.uint8))[1].tobytes()
+    (tmp_path / "cut.tiff").write_bytes(tiff[: len(tiff) // 2])
     (tmp_path / "bad.jsonl").write_text('{"image": "good.png", "prompt": "x"}\n{oops\n')
     return {
         "missing": ([tmp_path / "missing.png", "grasp it"], "not found"),
         "non-image": ([tmp_path / "notes.png", "grasp it"], "not an image"),
         "zero-size": ([tmp_path / "empty.png", "grasp it"], "empty"),
+        "truncated tiff": ([tmp_path / "cut.tiff", "grasp it"], "not an image"),
         "1x1": ([tmp_path / "one.png", "grasp it"], "1x1"),
         "empty prompt": ([good, ""], "prompt is empty"),
         "10k prompt": ([good, "x" * 10_000], "limit is 1000"),

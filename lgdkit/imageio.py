@@ -21,8 +21,8 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -161,26 +161,48 @@ def write_image(path: str | os.PathLike, image_rgb: np.ndarray) -> Path:
     return p
 
 
-@contextmanager
-def _quiet_opencv():
-    """Silence OpenCV's and FFmpeg's own messages (e.g. "moov atom not found") while a capture opens.
+class _NativeQuiet:
+    """Silence OpenCV's and FFmpeg's own messages (e.g. "moov atom not found", libtiff errors) for a moment.
 
-    They are printed by native code straight to file descriptor 2, so the descriptor itself is pointed at
-    /dev/null for that moment; the typed error then says what went wrong, once.
+    Native code prints straight to file descriptor 2, so the descriptor itself points at /dev/null meanwhile,
+    and OpenCV's log level is set to silent; the typed error then says what went wrong, once. Both are
+    process-wide, so nested and concurrent users share one redirection (counted under a lock): the last one
+    out restores them.
     """
-    level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
-    sys.stderr.flush()
-    saved_fd = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    try:
-        yield
-    finally:
-        os.dup2(saved_fd, 2)
-        os.close(saved_fd)
-        os.close(devnull)
-        cv2.utils.logging.setLogLevel(level)
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._saved_fd: int | None = None
+        self._saved_level = None
+
+    def __enter__(self):
+        with self._lock:
+            if self._depth == 0:
+                self._saved_level = cv2.utils.logging.getLogLevel()
+                cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+                sys.stderr.flush()
+                self._saved_fd = os.dup(2)
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, 2)
+                os.close(devnull)
+            self._depth += 1
+        return self
+
+    def __exit__(self, *exc):
+        with self._lock:
+            self._depth -= 1
+            if self._depth == 0:
+                os.dup2(self._saved_fd, 2)
+                os.close(self._saved_fd)
+                cv2.utils.logging.setLogLevel(self._saved_level)
+
+
+_native_quiet = _NativeQuiet()
+
+
+def _quiet_opencv() -> _NativeQuiet:
+    return _native_quiet
 
 
 class VideoReader:

@@ -1,3 +1,4 @@
+import os
 import struct
 
 import cv2
@@ -208,3 +209,26 @@ def test_iter_source_kinds(tmp_path, monkeypatch):
         iter_source(empty)
     with pytest.raises(InputError, match="no SOURCE"):
         iter_source(None)
+
+
+def test_native_log_silencing_restores_stderr_under_threads(tmp_path, capfd):
+    from concurrent.futures import ThreadPoolExecutor
+
+    good = tmp_path / "g.png"
+    cv2.imwrite(str(good), rgb_pattern())
+    tiff = cv2.imencode(".tiff", np.full((40, 40, 3), 7, np.uint8))[1].tobytes()
+    (tmp_path / "cut.tiff").write_bytes(tiff[: len(tiff) // 2])
+    level = cv2.utils.logging.getLogLevel()
+
+    def read(path):
+        try:
+            return read_image(path).shape
+        except InputError:
+            return None
+
+    with ThreadPoolExecutor(4) as pool:
+        shapes = list(pool.map(read, [good, tmp_path / "cut.tiff"] * 20))
+    assert shapes == [(37, 53, 3), None] * 20
+    assert cv2.utils.logging.getLogLevel() == level
+    os.write(2, b"still here\n")  # file descriptor 2 points at stderr again
+    assert capfd.readouterr().err == "still here\n"

@@ -205,6 +205,12 @@ def test_degenerate_motion_is_refused_with_the_reason():
     X, Y, poses, obj, img = synthetic_views("eye-to-hand", n=8, noise_px=0.0, seed=2)
     spread = check_motion_diversity(poses)
     assert spread["axis_spread_deg"] > 30
+    # The solver itself refuses it, before any OpenCV method runs on it.
+    C = [inv_T(X) @ T @ Y for T in one_axis]
+    P = board_corners_m(SPEC)
+    px = [project_points(c, P, K_TRUE, np.zeros(5)) for c in C]
+    with pytest.raises(CalibrationError, match="Degenerate robot motion"):
+        solve_hand_eye(one_axis, C, "eye-to-hand", [P] * 6, px, K_TRUE, np.zeros(5))
 
 
 def test_too_few_views_is_refused():

@@ -77,6 +77,8 @@ def _summary(report: dict) -> str:
         lines.append(f"  error vs sim truth: {e['translation_mm']:.2f} mm, {e['rotation_deg']:.3f} deg")
     if "out" in report:
         lines.append(f"wrote {report['out']}; use it with: lgdkit grasp --calib {report['out']}")
+    else:
+        lines.append("not saved: pass --out FILE to write the calibration")
     return "\n".join(lines)
 
 

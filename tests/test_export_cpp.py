@@ -5,6 +5,7 @@ A scripted stand-in with the export's exact signature plays the artifact here:
 ``forward(image: Tensor[H, W, 3] uint8, prompt: str, seed: int = 0) -> Tensor[K, 6]``.
 """
 
+import fcntl
 import json
 import math
 import os
@@ -48,12 +49,30 @@ class StandIn(torch.nn.Module):
 
 @pytest.fixture(scope="session")
 def runner(tmp_path_factory) -> Path:
-    """Configure and build export/ once per test session, in the session's tmp folder."""
+    """Configure and build export/ once per test session, in the session's tmp folder.
+
+    Under pytest-xdist the workers share one build (in the folder above theirs, under a file lock), so the
+    20-40 s compile happens once however the tests are spread.
+    """
     if shutil.which("cmake") is None:
         pytest.skip("cmake is not installed: the C++ runner cannot be built here")
     if not any(shutil.which(c) for c in COMPILERS):
         pytest.skip("no C++ compiler (c++, g++ or clang++) is installed: the C++ runner cannot be built here")
-    build = tmp_path_factory.mktemp("lgd_runner_build")
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+    build = root / "lgd_runner_build"
+    with open(root / "lgd_runner_build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (build / "BUILT").is_file():
+            _build(build)
+            (build / "BUILT").write_text("ok\n")
+    exe = build / "lgd_runner"
+    assert exe.is_file()
+    return exe
+
+
+def _build(build: Path) -> None:
     gen = ["-G", "Ninja"] if shutil.which("ninja") else []
     env = dict(os.environ, CMAKE_BUILD_PARALLEL_LEVEL="2")
     steps = [
@@ -65,9 +84,6 @@ def runner(tmp_path_factory) -> Path:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
         if res.returncode != 0:
             pytest.fail(f"{' '.join(cmd)} failed:\n{(res.stdout + res.stderr)[-4000:]}")
-    exe = build / "lgd_runner"
-    assert exe.is_file()
-    return exe
 
 
 @pytest.fixture(scope="module")

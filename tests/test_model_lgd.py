@@ -163,3 +163,25 @@ def test_config_rejects_unknown_fields():
 
     with pytest.raises(ModelFileError):
         LGDConfig.from_dict({"image_size": 224, "bogus": 1})
+
+
+def test_grconvnet_baseline_head_trains_scripts_and_decodes_peaks():
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    m = LGD(make_config("tiny", head="grconvnet"))
+    g = torch.tensor([[[32.0, 20.0, 12.0, 6.0, 0.4]]])
+    tgt = m.core.head.targets(g, torch.ones(1, 1, dtype=torch.bool), 16, 16)
+    assert tgt[0, 0].sum() > 0 and tgt[0, 0, 5, 8] == 1.0  # the pixel at the grasp centre is positive
+    batch = {"image": torch.zeros(2, 3, 64, 64, dtype=torch.uint8), "prompt": ["a", "b"],
+             "grasps": g.repeat(2, 1, 1), "grasp_mask": torch.ones(2, 1, dtype=torch.bool)}
+    m.train()
+    loss, logs = m.training_loss(batch)
+    loss.backward()
+    assert "l_quality" in logs and torch.isfinite(loss)
+    m.eval()
+    scripted = torch.jit.script(m.core)
+    img = torch.randint(0, 255, (64, 64, 3), dtype=torch.uint8)
+    a, _ = m.core.infer(img, "grasp", 0, 1, 3, False)
+    b, _ = scripted.infer(img, "grasp", 0, 1, 3, False)
+    assert a.shape == (3, 6) and torch.allclose(a, b, atol=1e-5)

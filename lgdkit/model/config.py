@@ -55,6 +55,9 @@ class LGDConfig:
     """ℓ: size of the joint vision-language vector z_vl*."""
     dropout: float = 0.1
 
+    head: str = "lgd"
+    """Grasp head: lgd (the paper's diffusion model) | grconvnet (the GR-ConvNet + text baseline)."""
+
     # --- denoiser f(x_t, t, x̃0, z_vl) ---
     d_ts: int = 32
     d_vlp: int = 256

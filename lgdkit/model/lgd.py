@@ -154,6 +154,9 @@ class LGDHead(nn.Module):
         yy, xx = torch.meshgrid(ys, ys, indexing="ij")
         self.register_buffer("patch_xy", torch.stack([xx.flatten(), yy.flatten()], -1), persistent=False)
         self.denoiser = Denoiser(cfg)
+        self.diffusion = GaussianDiffusion(cfg.T)
+        self.T = cfg.T
+        self.score_sigma = cfg.score_sigma
 
     def fuse(self, patches: Tensor, text_tokens: Tensor, text_mask: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
         """patches [B, C, gh, gw], text_tokens [B, L, Dt], text_mask [B, L] (True = real token) ->
@@ -179,6 +182,90 @@ class LGDHead(nn.Module):
         centre = attn @ self.patch_xy  # soft-argmax of the attention map, in [-1, 1]
         x0_tilde = torch.cat([centre, torch.tanh(self.est_head(feats))], dim=-1)
         return attn, z_vl, x0_tilde
+
+    @torch.jit.unused
+    def training_loss(self, patches: Tensor, tokens: Tensor, mask: Tensor, grasps: Tensor, gmask: Tensor,
+                      codec: GraspCodec, cfg: LGDConfig) -> Tuple[Tensor, dict]:
+        """L = L_diffusion (MSE on x0) + λ·L_contrastive; see ``LGD.training_loss`` for the batch."""
+        attn, z_vl, x0_tilde = self.fuse(patches, tokens, mask)
+
+        valid = gmask.any(dim=1)
+        B, R = patches.shape[0], max(1, cfg.diffusion_repeats)
+        # one random ground-truth grasp per (sample, repeat): x0 ~ q(x0 | image, prompt)
+        probs = gmask.float() + (~valid).float().unsqueeze(1)  # rows without grasps: anything, masked below
+        idx = torch.multinomial(probs, R, replacement=True)  # [B, R]
+        g = torch.gather(grasps, 1, idx.unsqueeze(-1).expand(B, R, 5))  # [B, R, 5]
+        x0 = codec.encode(g).reshape(B * R, GRASP_DIM)
+        w = valid.float().repeat_interleave(R)  # [B*R]
+        t = torch.randint(1, cfg.T + 1, (B * R,), device=patches.device)
+        eps = torch.randn_like(x0)
+        x_t = self.diffusion.q_sample(x0, t, eps)
+        est = x0_tilde.repeat_interleave(R, dim=0)
+        z = z_vl.repeat_interleave(R, dim=0)
+        x0_hat = self.denoiser(x_t, t, est, z)
+        denom = w.sum().clamp(min=1.0)
+        l_diff = ((x0_hat - x0).pow(2).mean(-1) * w).sum() / denom
+        logs = {"l_diffusion": float(l_diff.detach())}
+        loss = l_diff
+        if cfg.use_x0_tilde and cfg.lambda_contrastive > 0:
+            if cfg.contrastive_t == "T":
+                t_c = torch.full_like(t, cfg.T)
+                x_c = self.diffusion.q_sample(x0, t_c, eps)
+            else:
+                t_c, x_c = t, x_t
+            l_con = (contrastive_loss(est, x_c, self.diffusion.ab(t_c)) * w).sum() / denom
+            loss = loss + cfg.lambda_contrastive * l_con
+            logs["l_contrastive"] = float(l_con.detach())
+        with torch.no_grad():
+            logs["x0_tilde_err"] = float((((est - x0) ** 2).mean(-1) * w).sum() / denom)
+        logs["loss"] = float(loss.detach())
+        return loss, logs
+
+    def generate(self, patches: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
+               ddpm: bool) -> Tuple[Tensor, Tensor, Tensor]:
+        """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N]. Features are computed once per query;
+        the K samples of all B queries run through the denoiser together at every step."""
+        attn, z_vl, x0_tilde = self.fuse(patches, tokens, mask)
+        B = patches.shape[0]
+        K = samples
+        D = x0_tilde.shape[-1]
+        z_rep = z_vl.unsqueeze(1).expand(B, K, z_vl.shape[-1]).reshape(B * K, -1)
+        est_rep = x0_tilde.unsqueeze(1).expand(B, K, D).reshape(B * K, D)
+        n = B * K * D
+        x = gaussian_noise(seed, n, 0).to(patches.device).reshape(B * K, D)
+        x0_hat = x
+        if ddpm:
+            ts = list(range(self.T, 0, -1))
+        else:
+            ts = self.diffusion.ddim_timesteps(steps)
+        for i in range(len(ts)):
+            t = ts[i]
+            tt = torch.full([B * K], t, dtype=torch.int64, device=patches.device)
+            x0_hat = self.denoiser(x, tt, est_rep, z_rep).clamp(-1.0, 1.0)
+            if ddpm:
+                noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
+                x = self.diffusion.ddpm_step(x, x0_hat, t, noise)
+            else:
+                t_prev = ts[i + 1] if i + 1 < len(ts) else 0
+                x = self.diffusion.ddim_step(x, x0_hat, t, t_prev)
+        x0 = x0_hat.reshape(B, K, D)
+        return x0, self.rank(x0, attn), attn
+
+    def rank(self, x0: Tensor, attn: Tensor) -> Tensor:
+        """Score [B, K] = (attention at the grasp centre / max attention) x (agreement among the K samples).
+
+        The first factor says the grasp lies in the region the prompt picked out; the second is a kernel
+        density over the K samples (the diffusion model's mode), so isolated outlier samples rank low.
+        """
+        B, K = x0.shape[0], x0.shape[1]
+        g = self.grid
+        amap = attn.reshape(B, 1, g, g)
+        amap = amap / amap.flatten(1).max(dim=1)[0].clamp(min=1e-12).reshape(B, 1, 1, 1)
+        grid = x0[:, :, :2].unsqueeze(1)  # [B, 1, K, 2] in [-1, 1]
+        a = F.grid_sample(amap, grid, mode="bilinear", align_corners=False).reshape(B, K)
+        d2 = torch.cdist(x0, x0).pow(2)
+        density = torch.exp(-d2 / (2 * self.score_sigma ** 2)).mean(-1)
+        return a.clamp(min=0.0) * density
 
 
 @dataclass
@@ -214,14 +301,20 @@ class LGDCore(nn.Module):
                  text_dim: int):
         super().__init__()
         self.S = cfg.image_size
-        self.T = cfg.T
-        self.score_sigma = cfg.score_sigma
         self.vision = vision
         self.tokenizer = tokenizer
         self.text_encoder = text_encoder
-        self.head = LGDHead(cfg, int(vision.out_channels), text_dim)
+        if cfg.head == "grconvnet":
+            from lgdkit.model.baselines import GRConvHead
+
+            self.head = GRConvHead(cfg, int(vision.out_channels), text_dim)
+        else:
+            self.head = LGDHead(cfg, int(vision.out_channels), text_dim)
         self.codec = GraspCodec(cfg.image_size, cfg.size_max_frac)
-        self.diffusion = GaussianDiffusion(cfg.T)
+
+    @torch.jit.ignore
+    def codec_device(self) -> torch.device:
+        return next(self.head.parameters()).device
 
     # ---- pre/post-processing (the single source of truth for train, predict and export) ----
     def letterbox(self, image: Tensor) -> Tuple[Tensor, float, float, float]:
@@ -277,49 +370,8 @@ class LGDCore(nn.Module):
     @torch.jit.export
     def sample(self, patches: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
                ddpm: bool) -> Tuple[Tensor, Tensor, Tensor]:
-        """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N]. Features are computed once per query;
-        the K samples of all B queries run through the denoiser together at every step."""
-        attn, z_vl, x0_tilde = self.head.fuse(patches, tokens, mask)
-        B = patches.shape[0]
-        K = samples
-        D = x0_tilde.shape[-1]
-        z_rep = z_vl.unsqueeze(1).expand(B, K, z_vl.shape[-1]).reshape(B * K, -1)
-        est_rep = x0_tilde.unsqueeze(1).expand(B, K, D).reshape(B * K, D)
-        n = B * K * D
-        x = gaussian_noise(seed, n, 0).to(patches.device).reshape(B * K, D)
-        x0_hat = x
-        if ddpm:
-            ts = list(range(self.T, 0, -1))
-        else:
-            ts = self.diffusion.ddim_timesteps(steps)
-        for i in range(len(ts)):
-            t = ts[i]
-            tt = torch.full([B * K], t, dtype=torch.int64, device=patches.device)
-            x0_hat = self.head.denoiser(x, tt, est_rep, z_rep).clamp(-1.0, 1.0)
-            if ddpm:
-                noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
-                x = self.diffusion.ddpm_step(x, x0_hat, t, noise)
-            else:
-                t_prev = ts[i + 1] if i + 1 < len(ts) else 0
-                x = self.diffusion.ddim_step(x, x0_hat, t, t_prev)
-        x0 = x0_hat.reshape(B, K, D)
-        return x0, self.rank(x0, attn), attn
-
-    def rank(self, x0: Tensor, attn: Tensor) -> Tensor:
-        """Score [B, K] = (attention at the grasp centre / max attention) x (agreement among the K samples).
-
-        The first factor says the grasp lies in the region the prompt picked out; the second is a kernel
-        density over the K samples (the diffusion model's mode), so isolated outlier samples rank low.
-        """
-        B, K = x0.shape[0], x0.shape[1]
-        g = self.head.grid
-        amap = attn.reshape(B, 1, g, g)
-        amap = amap / amap.flatten(1).max(dim=1)[0].clamp(min=1e-12).reshape(B, 1, 1, 1)
-        grid = x0[:, :, :2].unsqueeze(1)  # [B, 1, K, 2] in [-1, 1]
-        a = F.grid_sample(amap, grid, mode="bilinear", align_corners=False).reshape(B, K)
-        d2 = torch.cdist(x0, x0).pow(2)
-        density = torch.exp(-d2 / (2 * self.score_sigma ** 2)).mean(-1)
-        return a.clamp(min=0.0) * density
+        """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N] (whatever the head)."""
+        return self.head.generate(patches, tokens, mask, seed, steps, samples, ddpm)
 
     def decode(self, x0: Tensor, scores: Tensor) -> Tensor:
         """[K, 6] vectors + [K] scores -> [K, 6] model-pixel grasps (x, y, w, h, θ, score), best first."""
@@ -393,7 +445,7 @@ class LGD(nn.Module):
 
     @property
     def device(self) -> torch.device:
-        return self.core.head.img_pos.device
+        return self.core.codec_device()
 
     # -- encoders with caching (python side) --
     @torch.no_grad()
@@ -440,41 +492,9 @@ class LGD(nn.Module):
             tokens, mask = batch["text_tokens"].to(dev).float(), batch["text_mask"].to(dev)
         else:
             tokens, mask = self.encode_prompts(list(batch["prompt"]))
-        attn, z_vl, x0_tilde = self.core.head.fuse(patches, tokens, mask)
-
         gmask = batch["grasp_mask"].to(dev).bool()
         grasps = batch["grasps"].to(dev).float()
-        valid = gmask.any(dim=1)
-        B, R = patches.shape[0], max(1, cfg.diffusion_repeats)
-        # one random ground-truth grasp per (sample, repeat): x0 ~ q(x0 | image, prompt)
-        probs = gmask.float() + (~valid).float().unsqueeze(1)  # rows without grasps: anything, masked below
-        idx = torch.multinomial(probs, R, replacement=True)  # [B, R]
-        g = torch.gather(grasps, 1, idx.unsqueeze(-1).expand(B, R, 5))  # [B, R, 5]
-        x0 = self.core.codec.encode(g).reshape(B * R, GRASP_DIM)
-        w = valid.float().repeat_interleave(R)  # [B*R]
-        t = torch.randint(1, cfg.T + 1, (B * R,), device=dev)
-        eps = torch.randn_like(x0)
-        x_t = self.core.diffusion.q_sample(x0, t, eps)
-        est = x0_tilde.repeat_interleave(R, dim=0)
-        z = z_vl.repeat_interleave(R, dim=0)
-        x0_hat = self.core.head.denoiser(x_t, t, est, z)
-        denom = w.sum().clamp(min=1.0)
-        l_diff = ((x0_hat - x0).pow(2).mean(-1) * w).sum() / denom
-        logs = {"l_diffusion": float(l_diff.detach())}
-        loss = l_diff
-        if cfg.use_x0_tilde and cfg.lambda_contrastive > 0:
-            if cfg.contrastive_t == "T":
-                t_c = torch.full_like(t, cfg.T)
-                x_c = self.core.diffusion.q_sample(x0, t_c, eps)
-            else:
-                t_c, x_c = t, x_t
-            l_con = (contrastive_loss(est, x_c, self.core.diffusion.ab(t_c)) * w).sum() / denom
-            loss = loss + cfg.lambda_contrastive * l_con
-            logs["l_contrastive"] = float(l_con.detach())
-        with torch.no_grad():
-            logs["x0_tilde_err"] = float((((est - x0) ** 2).mean(-1) * w).sum() / denom)
-        logs["loss"] = float(loss.detach())
-        return loss, logs
+        return self.core.head.training_loss(patches, tokens, mask, grasps, gmask, self.core.codec, cfg)
 
     # -- the inference contract --
     @torch.no_grad()

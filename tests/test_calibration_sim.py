@@ -38,3 +38,22 @@ def test_sim_eye_in_hand_on_the_bare_iiwa_small_camera():
     # Every OpenCV method ran and they agree to within a few millimetres.
     assert len(res.methods["per_method"]) == 7
     assert res.methods["spread_from_chosen"]["max_translation_mm"] < 10.0
+
+
+def test_sim_calibrates_the_profiles_fixed_overhead_camera():
+    """A profile with a fixed camera (source = "fixed") gets that camera calibrated, the board beside the
+    gripper; candidate poses where the arm would hide the board are dropped before moving."""
+    import dataclasses
+
+    from lgdkit.backends.config import CameraConfig, load_profile
+    from lgdkit.calibration.sim import look_at
+
+    X = look_at([0.60, 0.05, 0.85], [0.55, 0.0, 0.0], up=(1.0, 0.0, 0.0))
+    f = 180.0 / np.tan(np.radians(22.5))
+    K = [[f, 0.0, 240.0], [0.0, f, 180.0], [0.0, 0.0, 1.0]]
+    prof = dataclasses.replace(load_profile("iiwa_2f85_sim"), camera=CameraConfig(
+        source="fixed", width_px=480, height_px=360, T_base_camera=X.tolist(), K=K))
+    res, err = run_sim_calibration("eye-to-hand", n_views=6, seed=1, profile=prof, floor=False)
+    assert res.image_size == (480, 360) and res.views["used"] == 6 and not res.views["skipped"]
+    assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.2
+    assert abs(res.K[1, 1] - f) < 2.0

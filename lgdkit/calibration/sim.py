@@ -112,6 +112,13 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     return make_T(np.stack([x, y, z], axis=1), eye)
 
 
+def side_mounted_board(spec: BoardSpec) -> np.ndarray:
+    """``T_flange_board`` of a board on an L-bracket beside the gripper, printed side facing back along -z of
+    the tool: a camera looking down at a tool that points down sees it (eye-to-hand, overhead camera)."""
+    w, h = spec.size_m
+    return make_T(_rot([0, 0, 1], 4), [-w / 2, 0.07, 0.0])
+
+
 def default_truth(mode: str, spec: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) of the simulated setup: where the camera and the board really are (see handeye's docstring)."""
     check_mode(mode)
@@ -139,21 +146,22 @@ class SimCalibrationScene:
     teleported to each IK solution (flange = its last link), for quick experiments.
 
     ``X`` / ``Y``: the true camera and board transforms (:func:`default_truth` when omitted), in the robot
-    base frame. ``floor``: draw a grey floor (a realistic background; rendering it costs about 2x the time).
+    base frame. With the backend, eye-to-hand, and a profile whose camera is ``source = "fixed"``, the camera
+    calibrated is the profile's (its ``T_base_camera``, size, and the field of view of its ``K``) and the board
+    sits beside the gripper (:func:`side_mounted_board`). ``camera``: the simulated camera (default
+    :class:`SimCamera`). ``floor``: draw a grey floor (a realistic background; about 2x the render time).
     """
 
-    def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
+    def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
                  X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
-                 floor: bool = True, robot: str = "backend", profile: str = "iiwa_2f85_sim"):
+                 floor: bool = True, robot: str = "backend", profile="iiwa_2f85_sim"):
         import pybullet as p
 
         check_mode(mode)
         if robot not in ("backend", "iiwa"):
             raise InputError(f"Unknown sim robot '{robot}' (backend or iiwa).")
-        self.mode, self.spec, self.camera = mode, spec, camera
+        self.mode, self.spec = mode, spec
         X0, Y0 = default_truth(mode, spec)
-        self.X = X0 if X is None else np.asarray(X, np.float64)
-        self.Y = Y0 if Y is None else np.asarray(Y, np.float64)
         self._p = p
         self._tmp = Path(tempfile.mkdtemp(prefix="lgdkit_calib_"))
         self._robot = None
@@ -161,8 +169,18 @@ class SimCalibrationScene:
         try:
             if robot == "backend":
                 self._connect_backend(profile)
+                cam_cfg = self._robot.profile.camera
+                if mode == "eye-to-hand" and cam_cfg.source == "fixed" and cam_cfg.T_base_camera is not None:
+                    X0, Y0 = np.asarray(cam_cfg.T_base_camera, np.float64), side_mounted_board(spec)
+                    if camera is None and cam_cfg.K is not None:
+                        fy = float(np.asarray(cam_cfg.K)[1, 1])
+                        camera = SimCamera(width=cam_cfg.width_px, height=cam_cfg.height_px,
+                                           fov_y_deg=float(np.degrees(2 * np.arctan(cam_cfg.height_px / 2 / fy))))
             else:
                 self._connect_iiwa()
+            self.camera = SimCamera() if camera is None else camera
+            self.X = X0 if X is None else np.asarray(X, np.float64)
+            self.Y = Y0 if Y is None else np.asarray(Y, np.float64)
             c = self.client
             if floor:
                 vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.005], rgbaColor=[0.55, 0.55, 0.5, 1])
@@ -277,6 +295,35 @@ class SimCalibrationScene:
                     break
         return None
 
+    def board_unoccluded(self, q, T_base_camera: np.ndarray, points_board: np.ndarray) -> bool:
+        """True if no robot link lies between the camera and any of ``points_board`` with the arm at ``q``.
+
+        Rays are cast in the IK client (the robot alone, base at the origin), so the check needs no motion.
+        """
+        if self._robot is not None:
+            kin = self.arm.kinematics
+            client = kin.client
+            kin.fk(q)  # sets the kinematics client's joints to q
+        else:
+            client = self.client
+            self._set_q(q)
+        T_base_board = self.flange_pose_at(q) @ self.Y if self.mode == "eye-to-hand" else self.Y
+        pts = (T_base_board[:3, :3] @ np.asarray(points_board, np.float64).T).T + T_base_board[:3, 3]
+        if self._robot is None:
+            pts = (self.T_world_base[:3, :3] @ pts.T).T + self.T_world_base[:3, 3]
+        start = T_base_camera[:3, 3]
+        # Stop each ray 5 mm short of the board: the board itself has no collision shape, the robot has.
+        ends = [start + (pt - start) * (1.0 - 0.005 / max(np.linalg.norm(pt - start), 1e-6)) for pt in pts]
+        hits = client.rayTestBatch([start.tolist()] * len(ends), [e.tolist() for e in ends])
+        return all(h[0] == -1 for h in hits)
+
+    def flange_pose_at(self, q) -> np.ndarray:
+        """``T_base_flange`` at joint positions ``q`` (forward kinematics, no motion)."""
+        if self._robot is not None:
+            return self.arm.kinematics.fk(q)
+        self._set_q(q)
+        return self.flange_pose()
+
     def move_to(self, T_base_flange: np.ndarray) -> None:
         """Backend: IK from the current joints, then a Ruckig joint move through the backend (its safety
         checks included). Bare iiwa: teleport to the IK solution."""
@@ -371,7 +418,11 @@ def generate_targets(scene: SimCalibrationScene, n_views: int, seed: int = 0, di
             T_bf = scene.X @ T_cb @ inv_T(scene.Y)
         else:
             T_bf = scene.Y @ inv_T(T_cb) @ inv_T(scene.X)
-        if scene.solve_ik(T_bf) is None:
+        q = scene.solve_ik(T_bf)
+        if q is None:
+            continue
+        T_base_camera = scene.X if scene.mode == "eye-to-hand" else T_bf @ scene.X
+        if not scene.board_unoccluded(q, T_base_camera, corners):
             continue
         cands.append(T_bf)
         rvec = cv2.Rodrigues(R)[0].ravel()
@@ -398,7 +449,7 @@ def error_vs_truth(result: CalibrationResult, X_true: np.ndarray, K_true: np.nda
 
 
 def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int = 0,
-                        spec: BoardSpec = BoardSpec(), camera: SimCamera = SimCamera(),
+                        spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
                         known_intrinsics: bool = False, floor: bool = True, robot: str = "backend",
                         profile: str = "iiwa_2f85_sim", **calib_kwargs) -> tuple[CalibrationResult, dict]:
     """Calibrate the simulated setup end to end; returns (result, error_vs_truth).
@@ -409,7 +460,7 @@ def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int 
     with SimCalibrationScene(mode, spec, camera, floor=floor, robot=robot, profile=profile) as scene:
         targets = generate_targets(scene, n_views, seed=seed)
         views, skipped = collect_views(scene, targets)
-        K = camera.K if known_intrinsics else None
+        K = scene.camera.K if known_intrinsics else None
         result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, skipped=skipped,
                                  flange_link=scene.pose_link, **calib_kwargs)
-        return result, error_vs_truth(result, scene.X, camera.K)
+        return result, error_vs_truth(result, scene.X, scene.camera.K)

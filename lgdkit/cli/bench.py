@@ -1,8 +1,81 @@
-"""`lgdkit bench`."""
+"""`lgdkit bench`: measured figures (latency, sim grasping, training throughput)."""
 
-from lgdkit.cli._common import not_available
+from __future__ import annotations
+
+from lgdkit.cli._common import print_json
 
 
 def register(sub, verb: str, help_text: str) -> None:
     p = sub.add_parser(verb, help=help_text, description=help_text)
-    p.set_defaults(func=not_available(verb, "issues 3, 4 and 5"))
+    kinds = p.add_subparsers(dest="bench", metavar="KIND", required=True)
+    lat = kinds.add_parser("latency", help="eager vs TorchScript, DDIM vs DDPM-1000, per-stage split, stream FPS")
+    lat.add_argument("--model", default="default")
+    lat.add_argument("--runs", type=int, default=20)
+    lat.add_argument("--steps", type=int, default=None)
+    lat.add_argument("--samples", type=int, default=None)
+    lat.add_argument("--threads", type=int, default=None)
+    lat.add_argument("--text-weights", default=None)
+    lat.add_argument("--json", action="store_true")
+    lat.set_defaults(func=run_latency)
+    tr = kinds.add_parser("training", help="training throughput (samples/s) on a dataset")
+    tr.add_argument("--data", required=True)
+    tr.add_argument("--preset", default="cpu")
+    tr.add_argument("--steps", type=int, default=30)
+    tr.add_argument("--batch-size", type=int, default=64)
+    tr.add_argument("--threads", type=int, default=None)
+    tr.add_argument("--json", action="store_true")
+    tr.set_defaults(func=run_training)
+    sim = kinds.add_parser("sim", help="the paper's Table 4 in simulation (single + cluttered, model vs oracle)")
+    sim.add_argument("--trials", type=int, default=30)
+    sim.add_argument("--model", default="default")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--calib", default=None, help="use this calibration instead of the sim's true camera pose")
+    sim.add_argument("--json", action="store_true")
+    sim.set_defaults(func=run_sim)
+
+
+def run_latency(args) -> int:
+    from lgdkit.bench import bench_latency
+
+    r = bench_latency(args.model, runs=args.runs, steps=args.steps, samples=args.samples, threads=args.threads,
+                      text_weights=args.text_weights)
+    if args.json:
+        print_json(r)
+        return 0
+    print(f"latency on this machine ({r['threads']} threads, {r['image_size']} px, K={r['samples']}, "
+          f"{r['runs']} runs, cached prompt):")
+    print(f"  eager        p50 {r['eager_p50_ms']:7.1f} ms   p95 {r['eager_p95_ms']:7.1f} ms")
+    print(f"  TorchScript  p50 {r['torchscript_p50_ms']:7.1f} ms   p95 {r['torchscript_p95_ms']:7.1f} ms "
+          "(encodes the prompt each call)")
+    print(f"  sampler: DDIM {r['ddim_steps']} steps p50 {r['ddim_p50_ms']} ms vs DDPM 1000 steps "
+          f"{r['ddpm1000_p50_ms']} ms ({r['ddim_speedup']}x)")
+    s = r["split_p50_ms"]
+    print(f"  split p50: text {s['text_encoder']} ms, vision {s['vision_encoder']} ms, fusion {s['fusion']} ms, "
+          f"sampling {s['sampling']} ms")
+    print(f"  stream {r['stream_fps']} FPS with a fixed prompt; artifact {r['artifact_mb']} MB")
+    return 0
+
+
+def run_training(args) -> int:
+    from lgdkit.bench import bench_training
+
+    r = bench_training(args.data, args.preset, args.steps, args.batch_size, args.threads)
+    if args.json:
+        print_json(r)
+    else:
+        print(f"{r['preset']}: {r['samples_per_s']} samples/s ({r['threads']} threads, batch {r['batch_size']}, "
+              f"{r['steps']} steps; preparing features took {r['prepare_s']} s)")
+    return 0
+
+
+def run_sim(args) -> int:
+    from lgdkit.grasping import bench_sim
+
+    r = bench_sim(trials=args.trials, model=args.model, seed=args.seed, calib=args.calib)
+    if args.json:
+        print_json(r)
+    else:
+        for row in r["rows"]:
+            print(f"  {row['scene']:9s} {row['detector']:6s} success {row['success_rate']:.2f}  wrong-object "
+                  f"{row['wrong_object_rate']:.2f}  {row['mean_trial_s']:.1f} s/trial  (n={row['trials']})")
+    return 0

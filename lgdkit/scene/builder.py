@@ -21,6 +21,8 @@ from lgdkit.scene.textures import load_texture, sample_texture_name
 STYLES = ("randomized", "plain")
 # Objects are placed inside this square (half side, metres) around the workspace centre.
 WORKSPACE_HALF_M = 0.13
+# Lighter parts make pybullet's contacts jitter under a gripper's force.
+MIN_PART_MASS_KG = 0.01
 # Free space kept between neighbouring objects' footprints (m).
 PLACEMENT_GAP_M = 0.01
 # Spawn objects this far above their rest height, so they drop only a little.
@@ -391,7 +393,7 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
             parts = make_parts(o.category, o.shape_seed, o.scale)
             shapes = [_shape_arrays(client, part.prims, main if k == 0 else accent)
                       for k, part in enumerate(parts)]
-            masses = [max(cat.density * sum(pr.volume_m3() for pr in part.prims), 0.005) for part in parts]
+            masses = [max(cat.density * sum(pr.volume_m3() for pr in part.prims), MIN_PART_MASS_KG) for part in parts]
             z = t.top_z + half_height(parts) + DROP_HEIGHT_M + o.spawn_z_m
             n = len(parts) - 1
             body = client.createMultiBody(

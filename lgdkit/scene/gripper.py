@@ -22,7 +22,7 @@ class GripperConfig:
     must rise at least this much; clearance_m: lowest finger tip height above the table."""
 
     finger_half_m: tuple = (0.005, 0.01, 0.02)
-    force_n: float = 40.0
+    force_n: float = 15.0
     mu: float = 1.5
     lift_m: float = 0.10
     success_lift_m: float = 0.05

@@ -17,9 +17,9 @@ Library (``objects``)::
 Scenes (``builder``)::
 
     sample_scene_spec(rng, n_objects=(1, 8), style="randomized"|"plain", categories=None,
-                      require_one_of=None, pair_prob=0.6) -> SceneSpec
+                      require_one_of=None, pair_prob=0.6, stack_prob=0.25) -> SceneSpec
         SceneSpec(style, objects=[ObjectSpec(id, category, color, scale, shape_seed, xy_m, yaw_rad,
-                  accent_color, texture, size_word)], table=TableSpec, background_*, light=LightSpec,
+                  accent_color, texture, size_word, spawn_z_m)], table=TableSpec, background_*, light=LightSpec,
                   looks=LooksSpec); .to_dict() / SceneSpec.from_dict(d) are JSON-able
     build_scene(client, spec) -> BuiltScene   adds table, floor and objects (does not reset the client)
         BuiltScene.body_of {object id -> body id}, .object_of_body, .table_body, .floor_body,

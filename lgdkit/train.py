@@ -170,6 +170,9 @@ def train(opts: TrainOptions) -> dict:
     else:
         tr_idx, va_idx = split_val(reader, limit=opts.val_max, seed=opts.seed)
         val_reader = Subset(reader, va_idx) if va_idx else None
+    heldout = set(getattr(reader, "heldout_templates", None) or [])
+    if heldout:  # held-out prompt templates are for evaluation only
+        tr_idx = [i for i in tr_idx if reader[i].template not in heldout]
     t0 = time.perf_counter()
     prep = prepare(Subset(reader, tr_idx), model, empty_prompt=opts.empty_prompt, seed=opts.seed,
                    show_progress=opts.progress and rank == 0)

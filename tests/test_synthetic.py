@@ -136,3 +136,14 @@ def test_lift_rate_replays_the_labels_of_generated_scenes(reference):
     result = measure_lift_rate(1, seed=SEED, grasps_per_sample=1)
     assert result["trials"] == n_first >= 1
     assert result["lift_rate"] >= 0.5  # deterministic; labels of this scene mostly lift (0.83 over 30 scenes)
+
+
+def test_bad_settings_are_input_errors(tmp_path):
+    from lgdkit.data.synthetic import SynthConfig
+    from lgdkit.errors import InputError
+
+    for kwargs in ({"split": "seen"}, {"style": "fancy"}, {"workers": 0},
+                   {"config": SynthConfig(category_split={"base": ["mug"], "new": ["unicorn"]})},
+                   {"split": "new", "config": SynthConfig(category_split={"base": ["mug"], "new": []})}):
+        with pytest.raises(InputError):
+            generate_dataset(tmp_path / "bad", 1, progress=False, **kwargs)

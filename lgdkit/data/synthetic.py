@@ -237,20 +237,23 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     """
     from lgdkit.data.native import NativeWriter
     from lgdkit.logutil import progress as progress_bar
-    from lgdkit.scene import default_split
+    from lgdkit.scene import CATEGORIES, STYLES, default_split
 
     if split not in SPLIT_CHOICES:
         raise InputError(f"Unknown split {split!r}; use one of {', '.join(SPLIT_CHOICES)}.")
+    if style not in STYLES:
+        raise InputError(f"Unknown style {style!r}; use one of {', '.join(STYLES)}.")
     if scenes < 0 or workers < 1 or size < 32:
         raise InputError("Need scenes >= 0, workers >= 1 and an image size of at least 32 pixels.")
     cfg = config or SynthConfig()
     cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split})
     if not cfg.category_split:
         cfg.category_split = default_split()
-    from lgdkit.scene import STYLES
-
-    if style not in STYLES:
-        raise InputError(f"Unknown style {style!r}; use one of {', '.join(STYLES)}.")
+    unknown = sorted({c for cats in cfg.category_split.values() for c in cats} - set(CATEGORIES))
+    if unknown or set(cfg.category_split) != {"base", "new"}:
+        raise InputError(f"category_split must map 'base' and 'new' to known categories (unknown: {unknown}).")
+    if split != "all" and not cfg.category_split[split]:
+        raise InputError(f"The '{split}' category split is empty: no object could be a target.")
     info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes}
     t0 = time.perf_counter()
     n_new_scenes = n_new_samples = n_new_grasps = 0

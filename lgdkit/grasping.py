@@ -56,7 +56,7 @@ OPEN_MARGIN_M = 0.012
 """Opening beyond the object's width at the grasp, each side together."""
 FINGERTIP_BELOW_TCP_M = 0.010
 """The pads' tips are this far below the tool-centre point (robots/iiwa_2f85.urdf)."""
-TABLE_CLEARANCE_M = 0.004
+TABLE_CLEARANCE_M = 0.0007
 PAD_WIDTH_M = 0.022
 CAMERA_SIZE_PX = 224
 
@@ -445,7 +445,8 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
         cam = CameraSpec(np.asarray(prof.camera.K, float), prof.T_world_base() @ np.asarray(prof.camera.T_base_camera),
                          prof.camera.width_px, prof.camera.height_px)
     else:
-        cam = sample_camera(rng, (prof.camera.width_px, prof.camera.height_px), spec.style)
+        cam = sample_camera(rng, (prof.camera.width_px, prof.camera.height_px), spec.style,
+                            table_top_z=spec.table.top_z)
     world.load_scene(spec, cam)
     if target not in world.object_ids():
         spec, text, target, part_index = sample_trial_scene(rng, scene, prompt)
@@ -486,7 +487,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     t = time.perf_counter()
     arm, grip = robot.arm, robot.gripper
     ws = prof.workspace
-    z_min = ws.min_xyz_m[2] + 0.003
+    z_min = ws.min_xyz_m[2]
     table_z_base = float((world.T_base_world @ np.array([0, 0, spec.table.top_z, 1.0]))[2])
     z_min = max(z_min, table_z_base + FINGERTIP_BELOW_TCP_M + TABLE_CLEARANCE_M)
     plan = None

@@ -335,7 +335,8 @@ class Kinematics:
         """Joint angles reaching ``T_base_tcp`` from near ``q_seed``; ``UnreachableError`` if none is found.
 
         Tries pybullet's plain solver from the seed, then its null-space variant (joint limits, rest pose =
-        seed) refined by plain rounds; a solution must lie within the joint limits.
+        seed) refined by plain rounds, then four restarts near the seed; a solution must lie within the joint
+        limits.
         """
         target_pos = list(map(float, T_base_tcp[:3, 3]))
         target_orn = list(map(float, matrix_to_quaternion(T_base_tcp[:3, :3])))
@@ -345,8 +346,12 @@ class Kinematics:
         lower, upper, rest = np.full(n_mov, -10.0), np.full(n_mov, 10.0), np.zeros(n_mov)
         lower[self._arm_slots], upper[self._arm_slots], rest[self._arm_slots] = lo, hi, seed
         best_err = np.inf
-        for strategy in ("plain", "nullspace"):
-            q = seed.copy()
+        # Plain solver from the seed, the null-space variant, then a few deterministic restarts around the seed.
+        rng = np.random.default_rng(0)
+        attempts = [("plain", seed), ("nullspace", seed)]
+        attempts += [("plain", np.clip(seed + rng.uniform(-0.6, 0.6, len(seed)), lo, hi)) for _ in range(4)]
+        for strategy, start in attempts:
+            q = start.copy()
             for k in range(6):
                 self._set(q)
                 kwargs = {}

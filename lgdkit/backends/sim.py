@@ -41,8 +41,25 @@ log = logging.getLogger(__name__)
 
 ARM_FORCE_LIMIT_NM = 300.0  # the URDF's effort limit; pybullet's motors saturate there
 ARM_POSITION_GAIN = 0.3
-FINGER_SETTLE_SPEED_M_S = 2e-3
-FINGER_SETTLE_STEPS = 12
+FINGER_SETTLE_BAND_M = 5e-4
+FINGER_SETTLE_STEPS = 24
+
+
+class _Settle:
+    """Fingers have settled when their width stayed within a 0.5 mm band for 0.1 s (24 steps): contact
+    chatter on a held object makes instantaneous velocities useless as a criterion."""
+
+    def __init__(self):
+        self.widths: list[float] = []
+
+    def reset(self) -> None:
+        self.widths.clear()
+
+    def update(self, width_m: float) -> bool:
+        self.widths.append(width_m)
+        if len(self.widths) > FINGER_SETTLE_STEPS:
+            del self.widths[0]
+        return len(self.widths) == FINGER_SETTLE_STEPS and max(self.widths) - min(self.widths) < FINGER_SETTLE_BAND_M
 
 
 class SimWorld:
@@ -234,14 +251,13 @@ class SimFingerPlant:
         self._lock = threading.Lock()
         self._pending = None
         self._reading = (world.profile.gripper.stroke_m, 0.0, True)
-        self._still = 0
+        self._settle = _Settle()
         world.step_callbacks.append(self._on_step)
 
     def apply(self, target_m: float, speed_m_s: float, force_n: float) -> None:
         with self._lock:
             self._pending = (target_m, speed_m_s, force_n)
             self._reading = (self._reading[0], self._reading[1], False)
-            self._still = 0
 
     def advance(self, dt_s: float) -> None:
         pass  # the physics advances in the main thread
@@ -255,10 +271,11 @@ class SimFingerPlant:
             pending, self._pending = self._pending, None
         if pending is not None:
             world.command_fingers(*pending)
-        width, speed, force = world.finger_state()
+            self._settle.reset()
+        width, _, force = world.finger_state()
+        settled = self._settle.update(width)
         with self._lock:
-            self._still = self._still + 1 if speed < FINGER_SETTLE_SPEED_M_S else 0
-            self._reading = (width, force, self._still >= FINGER_SETTLE_STEPS and self._pending is None)
+            self._reading = (width, force, settled and self._pending is None)
 
     def detach(self) -> None:
         if self._on_step in self.world.step_callbacks:
@@ -282,19 +299,18 @@ class SimGripper(GripperBackend):
     def _move(self, width_m, speed_m_s, force_n) -> GripperStatus:
         self._target_m = width_m
         self.world.command_fingers(width_m, speed_m_s, force_n)
-        still = 0
-        steps = int(self.cfg.settle_timeout_s / self.profile.sim.time_step_s)
-        for k in range(steps):
+        settle = _Settle()
+        for _ in range(int(self.cfg.settle_timeout_s / self.profile.sim.time_step_s)):
             self.world.step(1)
-            _, speed, _ = self.world.finger_state()
-            still = still + 1 if speed < FINGER_SETTLE_SPEED_M_S else 0
-            if k >= FINGER_SETTLE_STEPS and still >= FINGER_SETTLE_STEPS:
-                return self._status()
+            if settle.update(self.world.finger_state()[0]):
+                return self._status(moving=False)
         raise GripperTimeoutError(f"The gripper did not settle within {self.cfg.settle_timeout_s:.1f} s.")
 
-    def _status(self) -> GripperStatus:
+    def _status(self, moving: bool | None = None) -> GripperStatus:
         width, speed, force = self.world.finger_state()
-        if speed >= FINGER_SETTLE_SPEED_M_S:
+        if moving is None:
+            moving = speed >= 0.01  # chatter on a held object stays well below 1 cm/s on average
+        if moving:
             state = "moving"
         else:
             state = "reached" if abs(width - self._target_m) < 1e-3 else "holding"

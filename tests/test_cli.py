@@ -19,3 +19,12 @@ def test_user_error_is_one_line_exit_2(capsys, tmp_path):
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_cli_reference_matches_the_parsers():
+    from pathlib import Path
+
+    from lgdkit.cli.docgen import render
+
+    doc = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
+    assert doc.read_text() == render(), "docs/cli.md is stale: python -m lgdkit.cli.docgen > docs/cli.md"

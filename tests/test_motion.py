@@ -101,7 +101,8 @@ def test_ik_round_trip_on_profile_robot():
         rng = np.random.default_rng(0)
         home = np.asarray(prof.arm.home_rad)
         for _ in range(5):
-            q = home + rng.uniform(-0.3, 0.3, DOF)
+            lim = prof.joint_limits()
+            q = np.clip(home + rng.uniform(-0.3, 0.3, DOF), lim.position_min_rad, lim.position_max_rad)
             T = kin.fk(q)
             q_ik = kin.ik(T, home)
             assert np.allclose(kin.fk(q_ik)[:3, 3], T[:3, 3], atol=1e-3)

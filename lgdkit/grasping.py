@@ -240,9 +240,12 @@ class ModelDetector:
         except ImportError:
             raise NotAvailableError("The LGD model loader is not available yet; use --detector oracle.") from None
         self.samples, self.steps, self.seed = samples, steps, seed
+        self._calls = 0
 
     def detect(self, rgb, prompt, depth=None) -> np.ndarray:
-        pred = self.model.predict(rgb, prompt, samples=self.samples, steps=self.steps, seed=self.seed)
+        # A new (reproducible) noise seed per call, so fused frames are independent samples.
+        pred = self.model.predict(rgb, prompt, samples=self.samples, steps=self.steps, seed=self.seed + self._calls)
+        self._calls += 1
         g = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
         return g[np.argsort(-g[:, 5], kind="stable")]
 
@@ -431,8 +434,10 @@ def _lifted_objects(world, start_z: dict) -> list[int]:
 
 
 def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", prompt: str | None = None,
-              calib=None, recorder=None) -> TrialResult:
-    """One trial on a connected sim ``Robot`` (``create_robot("sim")``); see the module docstring."""
+              calib=None, recorder=None, frames: int = 1) -> TrialResult:
+    """One trial on a connected sim ``Robot`` (``create_robot("sim")``); see the module docstring.
+
+    ``frames`` > 1: detect on that many frames and fuse them with ``lgdkit.tracking.GraspTracker``."""
     world = robot.world
     prof = robot.profile
     t_start = time.perf_counter()
@@ -465,9 +470,23 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     timings["observe"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if hasattr(detector, "prepare"):
-        detector.prepare(obs, Truth(target, part_index))
-    grasps = np.asarray(detector.detect(obs.rgb, text, depth=obs.depth_m), dtype=np.float32).reshape(-1, 6)
+    grasps = np.zeros((0, 6), np.float32)
+    tracker = None
+    for k in range(max(int(frames), 1)):
+        if k:  # another frame a little later (a real camera's next frame; the model samples anew)
+            world.step(8)
+            obs = robot.camera.observe()
+        if hasattr(detector, "prepare"):
+            detector.prepare(obs, Truth(target, part_index))
+        grasps = np.asarray(detector.detect(obs.rgb, text, depth=obs.depth_m), dtype=np.float32).reshape(-1, 6)
+        if frames > 1:
+            from lgdkit.tracking import GraspTracker
+
+            tracker = tracker or GraspTracker()
+            fused = tracker.update(grasps if len(grasps) else None, obs.timestamp_s)
+    if tracker is not None and fused is not None:
+        # The tracker's fused grasp first, then the last frame's samples as fall-backs.
+        grasps = np.concatenate([np.asarray(fused, np.float32).reshape(1, -1)[:, :6], grasps])
     timings["detect"] = time.perf_counter() - t
     if recorder is not None:
         from lgdkit.draw import draw_caption, draw_grasps
@@ -558,13 +577,15 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
 def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "single", seed: int = 0,
                trials: int = 1, detector: str = "model", model: str = "default", gripper: str = "sim",
                calib: str | None = None, record: str | None = None, gui: bool = False,
-               profile: str = "iiwa_2f85_sim", samples: int = 8, on_trial=None) -> list[TrialResult]:
+               profile: str = "iiwa_2f85_sim", samples: int = 8, frames: int | None = None,
+               on_trial=None) -> list[TrialResult]:
     """Run ``trials`` grasp trials; ``on_trial(result)`` is called after each (the CLI prints JSON lines).
 
     ``prompt`` None: each trial draws its prompt from its scene. ``detector``: ``model`` (an LGD model,
     ``model`` = ``default`` or a checkpoint directory) or ``oracle`` (simulator ground truth). ``calib``: a
     calibration file (``lgdkit calibrate``) whose ``T_base_camera`` and ``K`` replace the ground truth.
     ``record``: an ``.mp4`` path for a video of every trial, the detected grasp drawn on the observation.
+    ``frames``: frames fused by the grasp tracker per detection (default 3 for the model, 1 for the oracle).
     """
     from lgdkit.backends import create_robot
 
@@ -595,7 +616,8 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
         recorder = _Recorder(record, robot.world) if record else None
         try:
             for i in range(trials):
-                res = run_trial(robot, det, i, seed, scene, prompt, calib_result, recorder)
+                n_frames = frames if frames is not None else (3 if detector == "model" else 1)
+                res = run_trial(robot, det, i, seed, scene, prompt, calib_result, recorder, n_frames)
                 log.info("trial %d: %s -> %s", i, res.prompt, "success" if res.success else res.failure)
                 results.append(res)
                 if on_trial is not None:
@@ -609,3 +631,26 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
 
 def format_result(result: TrialResult) -> str:
     return json.dumps(result.to_json(), separators=(", ", ": "))
+
+
+def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors=("oracle", "model"),
+              gripper: str = "sim", profile: str = "iiwa_2f85_sim", on_trial=None) -> dict:
+    """The paper's Table 4 in simulation: ``trials`` single-object and ``trials`` cluttered trials (fixed
+    seeds: trial i of scene kind k uses the same scene for every detector), for each detector.
+
+    Returns ``{"trials", "seed", "rows": [{"detector", "scene", "success_rate", "wrong_object_rate",
+    "mean_trial_s", "failures"} | {"detector", "scene", "error"}]}``; a detector that cannot run (no model
+    yet) gets an ``error`` row instead of stopping the benchmark.
+    """
+    rows = []
+    for det in detectors:
+        for scene in ("single", "cluttered"):
+            try:
+                res = run_trials(None, scene=scene, seed=seed, trials=trials, detector=det, model=model,
+                                 gripper=gripper, profile=profile, on_trial=on_trial)
+            except (ModelFileError, NotAvailableError) as err:
+                rows.append({"detector": det, "scene": scene, "error": str(err)})
+                continue
+            summary = summarize(res)
+            rows.append({"detector": det, "scene": scene, **{k: v for k, v in summary.items() if k != "summary"}})
+    return {"trials": trials, "seed": seed, "rows": rows}

@@ -96,7 +96,7 @@ def test_parse_prompt_and_scene_for_prompt():
 def test_one_full_sim_trial_through_the_cli(capsys):
     from lgdkit.cli import main
 
-    rc = main(["grasp", "--backend", "sim", "grasp the red mug", "--detector", "oracle", "--json"])
+    rc = main(["grasp", "--backend", "sim", "grasp the red mug", "--detector", "oracle", "--json", "--frames", "2"])
     assert rc == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
     trial, summary = lines
@@ -143,3 +143,28 @@ def test_model_detector_without_a_model_says_so():
         run_trials("grasp the red mug", detector="model", model="default")
     with pytest.raises(InputError, match="backend 'fake'"):
         run_trials("grasp the red mug", backend="fake", detector="oracle")
+
+
+def test_model_detector_adapter(monkeypatch):
+    import lgdkit
+    from lgdkit.grasping import ModelDetector
+
+    calls = []
+
+    class Pred:
+        def __init__(self, grasps):
+            self.grasps = grasps
+
+    class StubModel:
+        def predict(self, rgb, prompt, samples=8, steps=None, seed=0):
+            calls.append((prompt, samples, seed))
+            g = np.zeros((samples, 6), np.float32)
+            g[:, 5] = np.arange(samples)  # worst first: the adapter must sort
+            return Pred(g)
+
+    monkeypatch.setattr(lgdkit, "load_model", lambda name, device="cpu": StubModel())
+    det = ModelDetector("default", samples=4, seed=7)
+    g = det.detect(np.zeros((8, 8, 3), np.uint8), "grasp the mug")
+    det.detect(np.zeros((8, 8, 3), np.uint8), "grasp the mug")
+    assert g.shape == (4, 6) and list(g[:, 5]) == [3, 2, 1, 0]
+    assert calls == [("grasp the mug", 4, 7), ("grasp the mug", 4, 8)]

@@ -21,6 +21,8 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="the LGD model, or ground-truth grasps from the simulator")
     p.add_argument("--model", default="default", help="'default' (embedded model) or a checkpoint directory")
     p.add_argument("--samples", type=int, default=8, help="grasp samples per detection (K)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames fused by the grasp tracker per detection (default: 3 for the model, 1 for the oracle)")
     p.add_argument("--gripper", default="sim", choices=["sim", "can"],
                    help="drive the fingers directly, or through the CAN driver and a simulated CAN gripper")
     p.add_argument("--calib", default=None, help="calibration file (T_base_camera, K); else the sim's ground truth")
@@ -47,7 +49,7 @@ def run(args) -> int:
 
     results = run_trials(args.prompt, backend=args.backend, scene=args.scene, seed=args.seed, trials=args.trials,
                          detector=args.detector, model=args.model, gripper=args.gripper, calib=args.calib,
-                         record=args.record, gui=args.gui, profile=args.robot, samples=args.samples,
+                         record=args.record, gui=args.gui, profile=args.robot, samples=args.samples, frames=args.frames,
                          on_trial=on_trial)
     summary = summarize(results)
     if args.json:

@@ -20,6 +20,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -31,6 +32,9 @@ from lgdkit.calibration.pipeline import calibrate_views, collect_views
 from lgdkit.calibration.result import CalibrationResult
 from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
 from lgdkit.errors import InputError, SafetyError, UnreachableError
+
+if TYPE_CHECKING:
+    from lgdkit.backends.config import RobotProfile
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +158,7 @@ class SimCalibrationScene:
 
     def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
                  X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
-                 floor: bool = True, robot: str = "backend", profile="iiwa_2f85_sim"):
+                 floor: bool = True, robot: str = "backend", profile: str | RobotProfile = "iiwa_2f85_sim"):
         import pybullet as p
 
         check_mode(mode)
@@ -192,7 +196,7 @@ class SimCalibrationScene:
             self.close()
             raise
 
-    def _connect_backend(self, profile: str) -> None:
+    def _connect_backend(self, profile: str | RobotProfile) -> None:
         from lgdkit.backends import create_robot
 
         self._robot = create_robot("sim", profile)
@@ -451,7 +455,8 @@ def error_vs_truth(result: CalibrationResult, X_true: np.ndarray, K_true: np.nda
 def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int = 0,
                         spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
                         known_intrinsics: bool = False, floor: bool = True, robot: str = "backend",
-                        profile: str = "iiwa_2f85_sim", **calib_kwargs) -> tuple[CalibrationResult, dict]:
+                        profile: str | RobotProfile = "iiwa_2f85_sim",
+                        **calib_kwargs) -> tuple[CalibrationResult, dict]:
     """Calibrate the simulated setup end to end; returns (result, error_vs_truth).
 
     ``known_intrinsics``: use the simulator's true K instead of calibrating it from the same views.

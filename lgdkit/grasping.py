@@ -395,7 +395,7 @@ class _Recorder:
         self.panel = None
         self._k = 0
         self.view_K = intrinsics(size[0], size[1], 50.0)
-        self.view_T = look_at([0.7, -1.0, 0.8], [-0.2, 0.0, 0.2], [0.0, 0.0, 1.0])
+        self.view_T = look_at([0.75, -1.25, 1.0], [-0.25, 0.0, 0.3], [0.0, 0.0, 1.0])
         world.step_callbacks.append(self._on_step)
 
     def set_panel(self, image: np.ndarray) -> None:
@@ -603,6 +603,9 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
     if calib is not None:
         from lgdkit.calibration.result import load_calibration
 
+        if robot.profile.camera.source != "fixed":
+            raise InputError(f"--calib needs a robot profile with a fixed camera (e.g. iiwa_2f85_sim_fixed_camera); "
+                             f"'{robot.profile.name}' samples a new camera for every scene.")
         calib_result = load_calibration(calib, expect_profile=robot.profile.name,
                                         expect_size=(robot.profile.camera.width_px, robot.profile.camera.height_px))
         if calib_result.mode != "eye-to-hand":

@@ -168,3 +168,21 @@ def test_model_detector_adapter(monkeypatch):
     det.detect(np.zeros((8, 8, 3), np.uint8), "grasp the mug")
     assert g.shape == (4, 6) and list(g[:, 5]) == [3, 2, 1, 0]
     assert calls == [("grasp the mug", 4, 7), ("grasp the mug", 4, 8)]
+
+
+def test_trial_with_a_calibration_file(tmp_path):
+    from lgdkit.backends import load_profile
+    from lgdkit.calibration.result import CalibrationResult, save_calibration
+
+    prof = load_profile("iiwa_2f85_sim_fixed_camera")
+    T = np.asarray(prof.camera.T_base_camera, float).copy()
+    T[:3, 3] += [0.002, -0.001, 0.001]  # a calibration is never exact
+    calib = CalibrationResult(mode="eye-to-hand", robot_profile=prof.name, image_size=(224, 224),
+                              K=np.asarray(prof.camera.K, float), dist=np.zeros(5), T=T, T_board=np.eye(4),
+                              method="test")
+    path = save_calibration(tmp_path / "calib.json", calib)
+    res = run_trials("pick up the box", seed=2, detector="oracle", profile=prof.name, calib=str(path))
+    assert res[0].T_base_camera_source == "calibration file"
+    assert res[0].success, res[0]
+    with pytest.raises(InputError, match="fixed camera"):
+        run_trials("pick up the box", detector="oracle", calib=str(path))

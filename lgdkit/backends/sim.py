@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import threading
 import time
 import uuid
@@ -34,7 +35,7 @@ from lgdkit.backends.base import (
 )
 from lgdkit.backends.can_gripper import CanGripper, SimulatedCanGripper
 from lgdkit.backends.config import RobotProfile
-from lgdkit.errors import GripperTimeoutError, InputError
+from lgdkit.errors import BackendError, GripperTimeoutError, InputError
 from lgdkit.motion import pose_matrix, quiet_native_stdout, resolve_urdf
 
 log = logging.getLogger(__name__)
@@ -81,14 +82,17 @@ class SimWorld:
 
     # -- life cycle ---------------------------------------------------------------------------------------
     def connect(self) -> None:
-        self._users += 1
         if self.client is None:
             import pybullet as p
             from pybullet_utils.bullet_client import BulletClient
 
+            if self.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+                raise BackendError("--gui needs a display (DISPLAY is not set); run without --gui.")
+
             with quiet_native_stdout():
                 self.client = BulletClient(connection_mode=p.GUI if self.gui else p.DIRECT)
                 self.reset()
+        self._users += 1
 
     def disconnect(self) -> None:
         self._users = max(self._users - 1, 0)

@@ -52,3 +52,39 @@ def test_foreign_and_corrupt_ts_files_are_refused(tmp_path):
 
 def test_sample_image_is_deterministic():
     assert np.array_equal(sample_image(64), sample_image(64))
+
+
+@pytest.mark.parametrize("kind", ["corrupt_weights", "bad_config", "newer_version", "foreign_ts", "missing"])
+def test_detect_refuses_bad_model_files_with_one_line(kind, tiny_ckpt, tmp_path, capfd):
+    import json
+    import shutil
+
+    import cv2
+
+    from lgdkit.cli import main
+
+    img = tmp_path / "img.png"
+    cv2.imwrite(str(img), np.full((32, 32, 3), 127, np.uint8))
+    bad = tmp_path / "model"
+    shutil.copytree(tiny_ckpt, bad)
+    if kind == "corrupt_weights":
+        (bad / "model.safetensors").write_bytes(b"\x00" * 64)
+    elif kind == "bad_config":
+        (bad / "config.json").write_text("not json")
+    elif kind == "newer_version":
+        meta = json.loads((bad / "config.json").read_text())
+        meta["format_version"] = 99
+        (bad / "config.json").write_text(json.dumps(meta))
+    elif kind == "foreign_ts":
+        class Other(torch.nn.Module):
+            def forward(self, x: torch.Tensor) -> torch.Tensor:
+                return x
+
+        bad = tmp_path / "other.ts"
+        torch.jit.save(torch.jit.script(Other()), str(bad))
+    else:
+        bad = tmp_path / "nothing_here"
+    rc = main(["detect", str(img), "grasp the mug", "--model", str(bad)])
+    err = capfd.readouterr().err
+    assert rc == 2
+    assert err.strip().count("\n") == 0 and "Traceback" not in err and err.startswith("lgdkit detect: error:")

@@ -176,10 +176,11 @@ class OracleDetector:
 
     name = "oracle"
 
-    def __init__(self, samples: int = 8, seed: int = 0, stroke_m: float = 0.085):
+    def __init__(self, samples: int = 8, seed: int = 0, stroke_m: float = 0.085, fallback: bool = True):
         self.samples = samples
         self.seed = seed
         self.stroke_m = stroke_m
+        self.fallback = fallback
         self._obs = None
         self._truth = None
 
@@ -209,6 +210,8 @@ class OracleDetector:
                               free_mask=seg == 0, config=cfg)
         if len(labels.grasps):
             return np.concatenate([labels.grasps, labels.score[:, None]], axis=1).astype(np.float32)
+        if not self.fallback:
+            return np.zeros((0, 6), np.float32)
         return principal_axis_grasp(part_mask, cfg.jaw_px, cfg.margin_px)[None]
 
 
@@ -359,7 +362,7 @@ class TrialResult:
     """The executed image rectangle (x, y, w, h, theta, score)."""
     T_base_camera_source: str = "sim ground truth"
     timings: dict = field(default_factory=dict)
-    """Seconds: observe, detect, plan, execute (wall), total (wall), sim (simulated time)."""
+    """Seconds: setup (scene + first observation), detect, plan, execute, total (wall); sim (simulated)."""
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -433,6 +436,49 @@ def _lifted_objects(world, start_z: dict) -> list[int]:
     return [i for i in world.object_ids() if world.object_position(i)[2] - start_z[i] >= LIFT_SUCCESS_M]
 
 
+def _camera_for(prof, rng, spec):
+    from lgdkit.scene.camera import CameraSpec, sample_camera
+
+    if prof.camera.source == "fixed":
+        return CameraSpec(np.asarray(prof.camera.K, float),
+                          prof.T_world_base() @ np.asarray(prof.camera.T_base_camera, float),
+                          prof.camera.width_px, prof.camera.height_px)
+    return sample_camera(rng, (prof.camera.width_px, prof.camera.height_px), spec.style,
+                         table_top_z=spec.table.top_z)
+
+
+def _setup_scene(robot, rng, scene: str, prompt: str | None):
+    """Load a trial's scene; returns (spec, prompt, target id, part index, first observation).
+
+    A drawn prompt (``prompt`` None) follows the data generator: a target whose part has no positive grasp
+    label in the first view gets no prompt, and another object of the scene is tried (then another scene).
+    """
+    from lgdkit.scene.objects import CATEGORIES
+    from lgdkit.scene.prompts import make_prompt
+
+    world, prof = robot.world, robot.profile
+    labeller = OracleDetector(stroke_m=prof.gripper.stroke_m, fallback=False)
+
+    def graspable(obs, object_id, part):
+        labeller.prepare(obs, Truth(object_id, part))
+        return len(labeller.detect(obs.rgb, "")) > 0
+
+    for _ in range(20):
+        spec, text, target, part_index = sample_trial_scene(rng, scene, prompt)
+        world.load_scene(spec, _camera_for(prof, rng, spec))
+        if target not in world.object_ids():
+            continue
+        obs = robot.camera.observe()
+        if prompt is not None or graspable(obs, target, part_index):
+            return spec, text, target, part_index, obs
+        for other in world.object_ids():
+            part = CATEGORIES[spec.object(other).category].grasp_part_index
+            made = make_prompt(rng, spec, other, None) if other != target else None
+            if made is not None and graspable(obs, other, part):
+                return spec, made[0], other, part, obs
+    raise InputError("Could not set up a scene with a graspable target for this seed.")
+
+
 def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", prompt: str | None = None,
               calib=None, recorder=None, frames: int = 1) -> TrialResult:
     """One trial on a connected sim ``Robot`` (``create_robot("sim")``); see the module docstring.
@@ -443,23 +489,9 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     t_start = time.perf_counter()
     timings: dict = {}
     rng = np.random.default_rng([seed, trial])
-    spec, text, target, part_index = sample_trial_scene(rng, scene, prompt)
-    from lgdkit.scene.camera import CameraSpec, sample_camera
-
-    if prof.camera.source == "fixed":
-        cam = CameraSpec(np.asarray(prof.camera.K, float), prof.T_world_base() @ np.asarray(prof.camera.T_base_camera),
-                         prof.camera.width_px, prof.camera.height_px)
-    else:
-        cam = sample_camera(rng, (prof.camera.width_px, prof.camera.height_px), spec.style,
-                            table_top_z=spec.table.top_z)
-    world.load_scene(spec, cam)
-    if target not in world.object_ids():
-        spec, text, target, part_index = sample_trial_scene(rng, scene, prompt)
-        world.load_scene(spec, cam)
-    result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, None, timings=timings)
-
     t = time.perf_counter()
-    obs = robot.camera.observe()
+    spec, text, target, part_index, obs = _setup_scene(robot, rng, scene, prompt)
+    result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, None, timings=timings)
     source = obs.extras.get("T_base_camera_source", "backend")
     K, T_base_camera = obs.K, obs.T_base_camera
     if calib is not None:
@@ -467,7 +499,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
         T_base_camera = calib.T_base_camera(robot.arm.kinematics.fk(robot.arm.joint_positions()))
         source = "calibration file"
     result.T_base_camera_source = source
-    timings["observe"] = time.perf_counter() - t
+    timings["setup"] = time.perf_counter() - t  # scene build, settle and the first observation
 
     t = time.perf_counter()
     grasps = np.zeros((0, 6), np.float32)

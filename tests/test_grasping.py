@@ -103,7 +103,7 @@ def test_one_full_sim_trial_through_the_cli(capsys):
     assert trial["prompt"] == "grasp the red mug" and trial["target"] == "red mug"
     assert trial["success"] is True and trial["failure"] is None and trial["lifted"] == "red mug"
     assert trial["T_base_camera_source"] == "sim ground truth"
-    assert {"observe", "detect", "plan", "execute", "total", "sim"} <= set(trial["timings"])
+    assert {"setup", "detect", "plan", "execute", "total", "sim"} <= set(trial["timings"])
     assert summary["summary"] is True and summary["success_rate"] == 1.0 and summary["trials"] == 1
 
 

@@ -42,12 +42,12 @@ log = logging.getLogger(__name__)
 
 ARM_FORCE_LIMIT_NM = 300.0  # the URDF's effort limit; pybullet's motors saturate there
 ARM_POSITION_GAIN = 0.3
-FINGER_SETTLE_BAND_M = 5e-4
+FINGER_SETTLE_BAND_M = 1e-3
 FINGER_SETTLE_STEPS = 24
 
 
 class _Settle:
-    """Fingers have settled when their width stayed within a 0.5 mm band for 0.1 s (24 steps): contact
+    """Fingers have settled when their width stayed within a 1 mm band for 0.1 s (24 steps): contact
     chatter on a held object makes instantaneous velocities useless as a criterion."""
 
     def __init__(self):

@@ -15,7 +15,7 @@ COLORS = {"red": (220, 30, 30), "blue": (30, 60, 220), "green": (30, 180, 60), "
 def make_blocks_dataset(root, scenes: int = 6, size: int = 64, seed: int = 0, new_colors=("yellow",)) -> str:
     rng = np.random.default_rng(seed)
     info = {"generator_version": "test-blocks", "seed": seed, "image_size": size,
-            "category_split": {"base": ["block"], "new": ["bar"]}, "heldout_templates": ["t1"]}
+            "category_split": {"base": ["block"], "new": ["bar"]}, "heldout_templates": ["t_heldout"]}
     K = [[size, 0, size / 2], [0, size, size / 2], [0, 0, 1]]
     with NativeWriter(root, info, resume=False) as w:
         for s in range(scenes):
@@ -39,7 +39,7 @@ def make_blocks_dataset(root, scenes: int = 6, size: int = 64, seed: int = 0, ne
                 g = [[cx, cy + dy, 2 * hw + 6, 6, 0.0] for dy in (-hh // 2, 0, hh // 2)]
                 samples.append({"prompt": f"grasp the {color} {cat}", "split": "new" if cat == "bar" else "base",
                                 "target": {"object_id": k, "category": cat, "color": color, "part": None},
-                                "grasps": g, "template": "t0" if k == 0 else "t1"})
+                                "grasps": g, "template": "t0"})
             w.write_scene({"scene_id": f"s{s:03d}", "camera": {"K": K, "T_world_camera": np.eye(4).tolist(),
                                                               "width": size, "height": size},
                            "objects": objects}, rgb, None, encode_seg(obj, part), samples)

@@ -82,8 +82,12 @@ class LGDConfig:
     # --- loss ---
     lambda_contrastive: float = 1.0
     """Weight of L_contrastive (ablation: 0)."""
-    contrastive_t: str = "sampled"
-    """Timestep the contrastive term is evaluated at: T (the paper's equation) | sampled (the diffusion t)."""
+    contrastive_t: str = "late"
+    """Timestep the contrastive term is evaluated at: T (the paper's equation as written) | sampled (the
+    diffusion loss's t) | late (t ~ U[T/2, T], drawn on its own). With the cosine schedule ᾱ_T ≈ 0, so at
+    t = T the term is ‖ε‖² - M with no gradient; at the sampled t its weight β² = ᾱ/(1-ᾱ) reaches ~10⁴ for
+    small t and swamps the diffusion loss. "late" keeps the paper's premise (x̃0 and x_t are a contrastive
+    pair late in the forward process, β² ≤ 1) and gives x̃0 a usable gradient."""
     diffusion_repeats: int = 4
     """Noise draws (t, ε, GT grasp) per fused sample and step: fusion runs once, the cheap denoiser K times."""
 

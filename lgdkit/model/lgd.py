@@ -211,6 +211,9 @@ class LGDHead(nn.Module):
             if cfg.contrastive_t == "T":
                 t_c = torch.full_like(t, cfg.T)
                 x_c = self.diffusion.q_sample(x0, t_c, eps)
+            elif cfg.contrastive_t == "late":
+                t_c = torch.randint(cfg.T // 2, cfg.T + 1, t.shape, device=t.device)
+                x_c = self.diffusion.q_sample(x0, t_c, torch.randn_like(x0))
             else:
                 t_c, x_c = t, x_t
             l_con = (contrastive_loss(est, x_c, self.diffusion.ab(t_c)) * w).sum() / denom

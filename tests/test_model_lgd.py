@@ -185,3 +185,22 @@ def test_grconvnet_baseline_head_trains_scripts_and_decodes_peaks():
     a, _ = m.core.infer(img, "grasp", 0, 1, 3, False)
     b, _ = scripted.infer(img, "grasp", 0, 1, 3, False)
     assert a.shape == (3, 6) and torch.allclose(a, b, atol=1e-5)
+
+
+def test_no_text_mode_ignores_the_prompt():
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    m = LGD(make_config("tiny", text="none")).eval()
+    img = np.random.default_rng(0).integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    a = m.predict(img, "grasp the red mug", samples=3, steps=3, seed=1).grasps
+    b = m.predict(img, "something else entirely", samples=3, steps=3, seed=1).grasps
+    np.testing.assert_array_equal(a, b)
+    batch = {"image": torch.zeros(2, 3, 64, 64, dtype=torch.uint8), "prompt": ["", ""],
+             "grasps": torch.full((2, 1, 5), 20.0), "grasp_mask": torch.ones(2, 1, dtype=torch.bool)}
+    loss, _ = m.training_loss(batch)
+    assert torch.isfinite(loss)
+    # and the prompt does matter with text (same weights otherwise random): outputs differ
+    t = LGD(make_config("tiny")).eval()
+    assert not np.array_equal(t.predict(img, "grasp the red mug", samples=3, steps=3, seed=1).grasps,
+                              t.predict(img, "something else entirely", samples=3, steps=3, seed=1).grasps)

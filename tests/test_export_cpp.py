@@ -176,3 +176,27 @@ def test_runner_user_errors(runner, artifact, tmp_path):
         assert proc.returncode == 2, (args, err)
         assert err.count("\n") == 1 and words in err, (args, err)
         assert out == ""
+
+
+@pytest.fixture(scope="module")
+def lgd_artifact(tmp_path_factory) -> Path:
+    """A real (tiny, untrained) LGD export: tokenizer, MiniLM, backbone, fusion and sampler inside."""
+    from lgdkit.export import export_model
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    out = tmp_path_factory.mktemp("lgd") / "lgd.ts"
+    export_model(LGD(make_config("tiny")), out, steps=3, samples=4)
+    return out
+
+
+def test_runner_matches_python_on_a_real_lgd_export(runner, lgd_artifact, tmp_path):
+    img = write_pnm(tmp_path / "scene.ppm", np.random.default_rng(2).integers(0, 256, (48, 80, 3)))
+    res = run_runner(runner, lgd_artifact, img, "grasp the red mug by its handle", "--seed", 4, "--threads", 1)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    want = python_json(lgd_artifact, img, "grasp the red mug by its handle", 4, None)
+    assert len(got["grasps"]) == 4
+    for g, w in zip(got["grasps"], want["grasps"]):
+        assert g == pytest.approx(w, abs=1e-3)

@@ -136,23 +136,19 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
         else:
             images = torch.cat(imgs) if imgs else torch.zeros(0, 3, S, S, dtype=torch.uint8)
 
-    # prompts: encode each unique prompt once
+    # prompts: encode each unique prompt once (cached on disk beside the features: MiniLM is frozen)
     plist = list(puniq)
-    toks, masks = [], []
-    for start in progress(range(0, len(plist), 256), desc="encoding prompts", disable=not show_progress or None):
-        t, m = model.encode_prompts(plist[start:start + 256])
-        toks.append(t.cpu().half())
-        masks.append(m.cpu())
-    model._prompt_cache.clear()  # the prepared tensors hold them now
-    L = max(t.shape[1] for t in toks) if toks else 1
-    Dt = toks[0].shape[2] if toks else 1
-    prompt_tokens = torch.zeros(len(plist), L, Dt, dtype=torch.float16)
-    prompt_mask = torch.zeros(len(plist), L, dtype=torch.bool)
-    row = 0
-    for t, m in zip(toks, masks):
-        prompt_tokens[row:row + t.shape[0], : t.shape[1]] = t
-        prompt_mask[row:row + t.shape[0], : t.shape[1]] = m
-        row += t.shape[0]
+    h = hashlib.sha1(json.dumps([model.cfg.text, model.cfg.text_max_len, plist]).encode()).hexdigest()[:16]
+    pcache = (Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache") / f"prompts_{h}.pt"
+    if pcache.exists():
+        d = torch.load(pcache, weights_only=True)
+        prompt_tokens, prompt_mask = d["tokens"], d["mask"]
+    else:
+        prompt_tokens, prompt_mask = _encode_prompts(model, plist, show_progress)
+        pcache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = pcache.with_name(pcache.name + ".tmp")
+        torch.save({"tokens": prompt_tokens, "mask": prompt_mask}, tmp)
+        os.replace(tmp, pcache)
 
     # ground truth in model-input pixels
     grasps = torch.zeros(len(samples), max_grasps, 5)
@@ -172,3 +168,23 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
         gmask[i, : len(g)] = True
     return Prepared(image_index, prompt_index, grasps, gmask, gt_all, lb, features, images, prompt_tokens,
                     prompt_mask, plist)
+
+
+def _encode_prompts(model, plist: list, show_progress: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """-> float16 tokens [P, L, Dt], bool mask [P, L]."""
+    toks, masks = [], []
+    for start in progress(range(0, len(plist), 256), desc="encoding prompts", disable=not show_progress or None):
+        t, m = model.encode_prompts(plist[start:start + 256])
+        toks.append(t.cpu().half())
+        masks.append(m.cpu())
+    model._prompt_cache.clear()  # the prepared tensors hold them now
+    L = max(t.shape[1] for t in toks) if toks else 1
+    Dt = toks[0].shape[2] if toks else 1
+    prompt_tokens = torch.zeros(len(plist), L, Dt, dtype=torch.float16)
+    prompt_mask = torch.zeros(len(plist), L, dtype=torch.bool)
+    row = 0
+    for t, m in zip(toks, masks):
+        prompt_tokens[row:row + t.shape[0], : t.shape[1]] = t
+        prompt_mask[row:row + t.shape[0], : t.shape[1]] = m
+        row += t.shape[0]
+    return prompt_tokens, prompt_mask

@@ -67,6 +67,10 @@ class LGDConfig:
     denoiser_layers: int = 3
     use_x0_tilde: bool = True
     """Condition the denoiser on the attention-derived estimate x̃0 (ablation: False)."""
+    denoiser_local: bool = True
+    """lgdkit's addition to the paper's f: the denoiser also reads the image token features at the current
+    noisy grasp's centre (x_t / sqrt(ᾱ_t)), so it can place the rectangle on the part it is looking at rather
+    than from the global z_vl alone. False gives the paper's f exactly."""
 
     # --- diffusion ---
     T: int = 1000

@@ -105,11 +105,14 @@ class Denoiser(nn.Module):
         super().__init__()
         self.d_ts = cfg.d_ts
         self.use_x0_tilde = cfg.use_x0_tilde
+        self.use_local = cfg.denoiser_local
         self.ts = mlp(cfg.d_ts, cfg.d_ts * 4, cfg.d_ts)
         self.vl = mlp(cfg.d_vl, cfg.d_vlp, cfg.d_vlp)
         self.df = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
         self.est = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
+        self.loc = mlp(cfg.d_model, cfg.d_df, cfg.d_df)
         d_in = cfg.d_ts + cfg.d_vlp + cfg.d_df + (cfg.d_df if cfg.use_x0_tilde else 0)
+        d_in += cfg.d_df if cfg.denoiser_local else 0
         hid = cfg.denoiser_hidden
         self.inp = nn.Linear(d_in, hid)
         self.blocks = nn.ModuleList(
@@ -118,10 +121,12 @@ class Denoiser(nn.Module):
         )
         self.out = nn.Sequential(nn.LayerNorm(hid), nn.Linear(hid, GRASP_DIM))
 
-    def forward(self, x_t: Tensor, t: Tensor, x0_tilde: Tensor, z_vl: Tensor) -> Tensor:
+    def forward(self, x_t: Tensor, t: Tensor, x0_tilde: Tensor, z_vl: Tensor, local: Tensor) -> Tensor:
         parts = [self.ts(timestep_embedding(t, self.d_ts)), self.vl(z_vl), self.df(x_t)]
         if self.use_x0_tilde:
             parts.append(self.est(x0_tilde))
+        if self.use_local:
+            parts.append(self.loc(local))
         h = self.inp(torch.cat(parts, dim=-1))
         for blk in self.blocks:
             h = h + blk(h)
@@ -158,9 +163,11 @@ class LGDHead(nn.Module):
         self.T = cfg.T
         self.score_sigma = cfg.score_sigma
 
-    def fuse(self, patches: Tensor, text_tokens: Tensor, text_mask: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
+    def fuse(self, patches: Tensor, text_tokens: Tensor,
+             text_mask: Tensor) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
         """patches [B, C, gh, gw], text_tokens [B, L, Dt], text_mask [B, L] (True = real token) ->
-        attention [B, N] (the guiding region, sums to 1), z_vl* [B, ℓ], x̃0 [B, 6]."""
+        attention [B, N] (the guiding region, sums to 1), z_vl* [B, ℓ], x̃0 [B, 6], and the image token map
+        [B, d, gh, gw] the denoiser reads local features from."""
         B = patches.shape[0]
         img = self.img_proj(patches.flatten(2).transpose(1, 2)) + self.img_pos
         for layer in self.img_layers:
@@ -181,13 +188,23 @@ class LGDHead(nn.Module):
         z_vl = self.z_vl(feats)
         centre = attn @ self.patch_xy  # soft-argmax of the attention map, in [-1, 1]
         x0_tilde = torch.cat([centre, torch.tanh(self.est_head(feats))], dim=-1)
-        return attn, z_vl, x0_tilde
+        fmap = img.transpose(1, 2).reshape(B, img.shape[2], self.grid, self.grid)
+        return attn, z_vl, x0_tilde, fmap
+
+    def local_features(self, fmap: Tensor, x_t: Tensor, ab: Tensor) -> Tensor:
+        """Image features [B*R, d] at each noisy grasp's centre rescaled to x0's scale (x_t / sqrt(ᾱ_t),
+        clamped to the image): "look where you are". x_t [B*R, 6] (rows grouped per query), ab [B*R, 1]."""
+        B = fmap.shape[0]
+        R = x_t.shape[0] // B
+        xy = (x_t[:, :2] / ab.sqrt().clamp(min=1e-4)).clamp(-1.0, 1.0).reshape(B, 1, R, 2)
+        f = F.grid_sample(fmap, xy, mode="bilinear", align_corners=False)  # [B, d, 1, R]
+        return f.squeeze(2).transpose(1, 2).reshape(B * R, fmap.shape[1])
 
     @torch.jit.unused
     def training_loss(self, patches: Tensor, tokens: Tensor, mask: Tensor, grasps: Tensor, gmask: Tensor,
                       codec: GraspCodec, cfg: LGDConfig) -> Tuple[Tensor, dict]:
         """L = L_diffusion (MSE on x0) + λ·L_contrastive; see ``LGD.training_loss`` for the batch."""
-        attn, z_vl, x0_tilde = self.fuse(patches, tokens, mask)
+        attn, z_vl, x0_tilde, fmap = self.fuse(patches, tokens, mask)
 
         valid = gmask.any(dim=1)
         B, R = patches.shape[0], max(1, cfg.diffusion_repeats)
@@ -202,7 +219,8 @@ class LGDHead(nn.Module):
         x_t = self.diffusion.q_sample(x0, t, eps)
         est = x0_tilde.repeat_interleave(R, dim=0)
         z = z_vl.repeat_interleave(R, dim=0)
-        x0_hat = self.denoiser(x_t, t, est, z)
+        local = self.local_features(fmap, x_t, self.diffusion.ab(t))
+        x0_hat = self.denoiser(x_t, t, est, z, local)
         denom = w.sum().clamp(min=1.0)
         l_diff = ((x0_hat - x0).pow(2).mean(-1) * w).sum() / denom
         logs = {"l_diffusion": float(l_diff.detach())}
@@ -228,7 +246,7 @@ class LGDHead(nn.Module):
                ddpm: bool) -> Tuple[Tensor, Tensor, Tensor]:
         """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N]. Features are computed once per query;
         the K samples of all B queries run through the denoiser together at every step."""
-        attn, z_vl, x0_tilde = self.fuse(patches, tokens, mask)
+        attn, z_vl, x0_tilde, fmap = self.fuse(patches, tokens, mask)
         B = patches.shape[0]
         K = samples
         D = x0_tilde.shape[-1]
@@ -244,7 +262,9 @@ class LGDHead(nn.Module):
         for i in range(len(ts)):
             t = ts[i]
             tt = torch.full([B * K], t, dtype=torch.int64, device=patches.device)
-            x0_hat = self.denoiser(x, tt, est_rep, z_rep).clamp(-1.0, 1.0)
+            ab = self.diffusion.ab_at(t).reshape(1, 1).expand(B * K, 1)
+            local = self.local_features(fmap, x, ab)
+            x0_hat = self.denoiser(x, tt, est_rep, z_rep, local).clamp(-1.0, 1.0)
             if ddpm:
                 noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
                 x = self.diffusion.ddpm_step(x, x0_hat, t, noise)

@@ -58,6 +58,10 @@ FINGERTIP_BELOW_TCP_M = 0.010
 """The pads' tips are this far below the tool-centre point (robots/iiwa_2f85.urdf)."""
 TABLE_CLEARANCE_M = 0.0007
 PAD_WIDTH_M = 0.022
+PAD_THICKNESS_M = 0.010
+"""Pad size across the closing axis and along it (robots/iiwa_2f85.urdf)."""
+JAW_COLLISION_MARGIN_M = 0.004
+"""Seen points this far above a pad's tips inside its footprint mean the pad would land on them."""
 CAMERA_SIZE_PX = 224
 
 
@@ -150,6 +154,33 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
     T[:3, 0], T[:3, 1], T[:3, 2] = x_axis, y_axis, z_axis
     T[:3, 3] = [P[0, 0], P[0, 1], z]
     return GraspPose(T, min(width, stroke_m), rect, top_z)
+
+
+def depth_cloud(depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:
+    """Base-frame points [N, 3] of every valid depth pixel."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
+    uv = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    return _backproject(uv, depth[rows, cols], K) @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+
+
+def jaws_collide(pose: GraspPose, cloud_base: np.ndarray, open_width_m: float, min_points: int = 3) -> bool:
+    """Whether either open pad, coming straight down to the grasp, would land on something the camera sees:
+    at least ``min_points`` points of ``cloud_base`` [N, 3] inside a pad's footprint (``PAD_THICKNESS_M``
+    beyond the opening along the closing axis, ``PAD_WIDTH_M`` across it) higher than
+    ``JAW_COLLISION_MARGIN_M`` above the pad tips. Points hidden from the camera are not checked."""
+    T = pose.T_base_tcp
+    rel = cloud_base - T[:3, 3]
+    a = rel @ T[:3, 0]  # along the closing axis
+    b = rel @ T[:3, 1]  # across it
+    tip_z = T[2, 3] - FINGERTIP_BELOW_TCP_M
+    half = open_width_m / 2
+    in_pad = (np.abs(a) >= half) & (np.abs(a) <= half + PAD_THICKNESS_M) & (np.abs(b) <= PAD_WIDTH_M / 2)
+    return int(np.count_nonzero(in_pad & (cloud_base[:, 2] > tip_z + JAW_COLLISION_MARGIN_M))) >= min_points
+
+
+def _open_width(prof, pose: GraspPose) -> float:
+    return min(prof.gripper.stroke_m, pose.width_m + OPEN_MARGIN_M)
 
 
 def flipped(T_base_tcp: np.ndarray) -> np.ndarray:
@@ -447,11 +478,34 @@ def _camera_for(prof, rng, spec):
                          table_top_z=spec.table.top_z)
 
 
+BORDER_PX = 2
+"""A trial's target must not reach within this many pixels of the image border (``in_full_view``)."""
+
+
+def in_full_view(obs, object_id: int, border_px: int = BORDER_PX) -> bool:
+    """Whether the object is seen (its segmentation has pixels) and none of them lies within ``border_px``
+    of the image border: the camera sees all of it, so the depth behind a grasp on it is all there.
+
+    Trials whose target is cut by the image edge are resampled (the same for every detector): a grasp
+    computed from part of an object lands on its cut edge, and the jaw beyond the border hits what the
+    camera cannot see. This keeps the benchmark about grasping, not about the scene sampler's framing.
+    """
+    seg = obs.extras["seg"].astype(np.int64)
+    obj = (seg // 16) == object_id + 1
+    if not obj.any():
+        return False
+    b = border_px
+    inner = np.zeros_like(obj)
+    inner[b:-b, b:-b] = True
+    return not np.any(obj & ~inner)
+
+
 def _setup_scene(robot, rng, scene: str, prompt: str | None):
     """Load a trial's scene; returns (spec, prompt, target id, part index, first observation).
 
     A drawn prompt (``prompt`` None) follows the data generator: a target whose part has no positive grasp
     label in the first view gets no prompt, and another object of the scene is tried (then another scene).
+    Targets cut by the image border are never chosen (``in_full_view``), with or without a user's prompt.
     """
     from lgdkit.scene.objects import CATEGORIES
     from lgdkit.scene.prompts import make_prompt
@@ -469,12 +523,14 @@ def _setup_scene(robot, rng, scene: str, prompt: str | None):
         if target not in world.object_ids():
             continue
         obs = robot.camera.observe()
-        if prompt is not None or graspable(obs, target, part_index):
+        if in_full_view(obs, target) and (prompt is not None or graspable(obs, target, part_index)):
             return spec, text, target, part_index, obs
+        if prompt is not None:
+            continue  # the user's object is cut by the image border: another scene
         for other in world.object_ids():
             part = CATEGORIES[spec.object(other).category].grasp_part_index
             made = make_prompt(rng, spec, other, None) if other != target else None
-            if made is not None and graspable(obs, other, part):
+            if made is not None and in_full_view(obs, other) and graspable(obs, other, part):
                 return spec, made[0], other, part, obs
     raise InputError("Could not set up a scene with a graspable target for this seed.")
 
@@ -544,12 +600,16 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     plan = None
     last_err = None
     home = np.asarray(prof.arm.home_rad, float)
+    cloud = depth_cloud(obs.depth_m, K, T_base_camera)
+    poses = []
     for g in grasps:
         try:
-            pose = grasp_pose_from_rect(g, obs.depth_m, K, T_base_camera, prof.gripper.stroke_m, z_min)
+            poses.append(grasp_pose_from_rect(g, obs.depth_m, K, T_base_camera, prof.gripper.stroke_m, z_min))
         except UnreachableError as err:
             last_err = err
-            continue
+    # Candidates whose jaws would come down on something come last (stable: best first otherwise).
+    poses.sort(key=lambda ps: jaws_collide(ps, cloud, _open_width(prof, ps)))
+    for pose in poses:
         for T in (pose.T_base_tcp, flipped(pose.T_base_tcp)):
             pre, lift = T.copy(), T.copy()
             pre[2, 3] += PRE_GRASP_HEIGHT_M
@@ -578,7 +638,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     t = time.perf_counter()
     start_z = {i: world.object_position(i)[2] for i in world.object_ids()}
     try:
-        grip.open(min(prof.gripper.stroke_m, pose.width_m + OPEN_MARGIN_M))
+        grip.open(_open_width(prof, pose))
         arm.execute(to_pre)
         arm.execute(down)
         grip.close(prof.gripper.default_force_n)
@@ -668,24 +728,42 @@ def format_result(result: TrialResult) -> str:
     return json.dumps(result.to_json(), separators=(", ", ": "))
 
 
+FIXED_CAMERA_PROFILE = "iiwa_2f85_sim_fixed_camera"
+
+
 def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors=("oracle", "model"),
-              gripper: str = "sim", profile: str = "iiwa_2f85_sim", on_trial=None) -> dict:
+              gripper: str = "sim", profile: str | None = None, calib: str | None = None,
+              scenes=("single", "cluttered"), samples: int = 8, on_trial=None) -> dict:
     """The paper's Table 4 in simulation: ``trials`` single-object and ``trials`` cluttered trials (fixed
     seeds: trial i of scene kind k uses the same scene for every detector), for each detector.
 
-    Returns ``{"trials", "seed", "rows": [{"detector", "scene", "success_rate", "wrong_object_rate",
-    "mean_trial_s", "failures"} | {"detector", "scene", "error"}]}``; a detector that cannot run (no model
-    yet) gets an ``error`` row instead of stopping the benchmark.
+    ``calib``: a calibration file whose ``T_base_camera`` and ``K`` replace the simulator's; it needs a fixed
+    camera, so ``profile`` defaults to ``iiwa_2f85_sim_fixed_camera`` then (else ``iiwa_2f85_sim``).
+
+    Returns ``{"trials", "seed", "profile", "gripper", "T_base_camera_source", "rows": [{"detector",
+    "scene", "trials", "success_rate", "wrong_object_rate", "mean_trial_s", "failures"} | {"detector",
+    "scene", "error"}]}``; a detector that cannot run (no model yet) gets an ``error`` row instead of
+    stopping the benchmark.
     """
+    if profile is None:
+        profile = FIXED_CAMERA_PROFILE if calib is not None else "iiwa_2f85_sim"
+    for det in detectors:
+        if det not in ("oracle", "model"):
+            raise InputError(f"Unknown detector '{det}' (model, oracle).")
+    for scene in scenes:
+        if scene not in SCENES:
+            raise InputError(f"Unknown scene '{scene}' (single, cluttered).")
     rows = []
     for det in detectors:
-        for scene in ("single", "cluttered"):
+        for scene in scenes:
             try:
                 res = run_trials(None, scene=scene, seed=seed, trials=trials, detector=det, model=model,
-                                 gripper=gripper, profile=profile, on_trial=on_trial)
+                                 gripper=gripper, profile=profile, calib=calib, samples=samples,
+                                 on_trial=on_trial)
             except (ModelFileError, NotAvailableError) as err:
                 rows.append({"detector": det, "scene": scene, "error": str(err)})
                 continue
             summary = summarize(res)
             rows.append({"detector": det, "scene": scene, **{k: v for k, v in summary.items() if k != "summary"}})
-    return {"trials": trials, "seed": seed, "rows": rows}
+    return {"trials": trials, "seed": seed, "profile": profile, "gripper": gripper,
+            "T_base_camera_source": "calibration file" if calib else "sim ground truth", "rows": rows}

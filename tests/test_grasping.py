@@ -186,3 +186,47 @@ def test_trial_with_a_calibration_file(tmp_path):
     assert res[0].success, res[0]
     with pytest.raises(InputError, match="fixed camera"):
         run_trials("pick up the box", detector="oracle", calib=str(path))
+
+
+def test_jaws_collide_with_what_the_camera_sees_beside_the_grasp():
+    from lgdkit.grasping import GraspPose, jaws_collide
+
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # closing along base x, approach down
+    T[:3, 3] = [0.6, 0.0, 0.02]
+    pose = GraspPose(T, 0.04, np.zeros(6), 0.03)
+    xs, ys = np.meshgrid(np.linspace(0.5, 0.7, 81), np.linspace(-0.1, 0.1, 81))
+    table = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    assert not jaws_collide(pose, table, open_width_m=0.05)
+    # A neighbour 3 cm tall just outside the opening, under the left pad's footprint (x in [0.625, 0.635]).
+    neighbour = table[(np.abs(table[:, 0] - 0.63) < 0.004) & (np.abs(table[:, 1]) < 0.01)] + [0, 0, 0.03]
+    assert jaws_collide(pose, np.concatenate([table, neighbour]), open_width_m=0.05)
+    # The same object inside the opening is what the jaws close on, not a collision.
+    assert not jaws_collide(pose, np.concatenate([table, neighbour - [0.02, 0, 0]]), open_width_m=0.05)
+
+
+def test_in_full_view_rejects_targets_cut_by_the_border():
+    from lgdkit.grasping import in_full_view
+
+    seg = np.zeros((50, 50), np.uint16)
+    seg[10:20, 10:20] = (0 + 1) * 16  # object 0 inside
+    seg[30:40, 48:50] = (1 + 1) * 16 + 1  # object 1 touches the right border
+    obs = type("O", (), {"extras": {"seg": seg}})
+    assert in_full_view(obs, 0)
+    assert not in_full_view(obs, 1)
+    assert not in_full_view(obs, 2)  # not seen at all
+
+
+def test_bench_sim_rows_and_a_model_that_cannot_load(capsys):
+    from lgdkit.cli import main
+
+    rc = main(["bench", "sim", "--trials", "1", "--scenes", "single", "--detectors", "oracle,model",
+               "--model", "/nonexistent/model"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    oracle = [line for line in out.splitlines() if line.strip().startswith("oracle")]
+    model = [line for line in out.splitlines() if line.strip().startswith("model")]
+    assert len(oracle) == 1 and "1.00" in oracle[0], out
+    assert len(model) == 1 and "not run" in model[0], out
+    assert main(["bench", "sim", "--trials", "1", "--detectors", "oracle,magic"]) == 2
+    assert "Unknown detector 'magic'" in capsys.readouterr().err

@@ -26,10 +26,17 @@ def register(sub, verb: str, help_text: str) -> None:
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=run_training)
     sim = kinds.add_parser("sim", help="the paper's Table 4 in simulation (single + cluttered, model vs oracle)")
-    sim.add_argument("--trials", type=int, default=30)
-    sim.add_argument("--model", default="default")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--trials", type=int, default=30, help="trials per scene kind (default 30)")
+    sim.add_argument("--seed", type=int, default=0, help="scene seed (trial i uses seed and i)")
+    sim.add_argument("--model", default="default", help="'default' (embedded model) or a checkpoint directory")
+    sim.add_argument("--detectors", default="oracle,model", help="comma-separated: oracle, model")
+    sim.add_argument("--scenes", default="single,cluttered", help="comma-separated: single, cluttered")
+    sim.add_argument("--gripper", default="sim", choices=["sim", "can"],
+                     help="drive the fingers directly, or through the CAN driver and a simulated CAN gripper")
+    sim.add_argument("--robot", default=None,
+                     help="robot profile (default iiwa_2f85_sim; iiwa_2f85_sim_fixed_camera with --calib)")
     sim.add_argument("--calib", default=None, help="use this calibration instead of the sim's true camera pose")
+    sim.add_argument("--samples", type=int, default=8, help="grasp samples per detection (K)")
     sim.add_argument("--json", action="store_true")
     sim.set_defaults(func=run_sim)
 
@@ -71,11 +78,23 @@ def run_training(args) -> int:
 def run_sim(args) -> int:
     from lgdkit.grasping import bench_sim
 
-    r = bench_sim(trials=args.trials, model=args.model, seed=args.seed, calib=args.calib)
+    def split(text: str) -> tuple:
+        return tuple(x.strip() for x in text.split(",") if x.strip())
+
+    r = bench_sim(trials=args.trials, seed=args.seed, model=args.model, detectors=split(args.detectors),
+                  gripper=args.gripper, profile=args.robot, calib=args.calib, scenes=split(args.scenes),
+                  samples=args.samples)
     if args.json:
         print_json(r)
-    else:
-        for row in r["rows"]:
-            print(f"  {row['scene']:9s} {row['detector']:6s} success {row['success_rate']:.2f}  wrong-object "
-                  f"{row['wrong_object_rate']:.2f}  {row['mean_trial_s']:.1f} s/trial  (n={row['trials']})")
+        return 0
+    print(f"sim grasping: {r['trials']} trials per scene, seed {r['seed']}, profile {r['profile']}, gripper "
+          f"{r['gripper']}, T_base_camera from {r['T_base_camera_source']}")
+    print(f"  {'detector':8s} {'scene':9s} {'success':>7s} {'wrong-obj':>9s} {'s/trial':>7s}  failures")
+    for row in r["rows"]:
+        if "error" in row:
+            print(f"  {row['detector']:8s} {row['scene']:9s} not run: {row['error']}")
+            continue
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(row["failures"].items())) or "none"
+        print(f"  {row['detector']:8s} {row['scene']:9s} {row['success_rate']:7.2f} {row['wrong_object_rate']:9.2f} "
+              f"{row['mean_trial_s']:7.1f}  {fails}")
     return 0

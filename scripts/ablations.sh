@@ -11,7 +11,7 @@ BATCH=${BATCH:-32}
 OUT=${OUT:-runs/table}
 mkdir -p "$OUT"
 common=(--data "$DATA" --preset cpu --max-steps "$STEPS" --batch-size "$BATCH" --lr 1e-3 --warmup-steps 100
-        --ckpt-every 500 --val-every 1000000 --threads 1)
+        --ckpt-every 500 --val-every 1000000 --threads 1 --set denoiser_local=${LOCAL:-false})
 run() {  # name, extra train args...; eval args come from EVAL_ARGS
   local name=$1; shift
   [ -f "$OUT/$name/checkpoint/config.json" ] || $L --quiet train "${common[@]}" --out "$OUT/$name" "$@"

@@ -67,10 +67,10 @@ class LGDConfig:
     denoiser_layers: int = 3
     use_x0_tilde: bool = True
     """Condition the denoiser on the attention-derived estimate x̃0 (ablation: False)."""
-    denoiser_local: bool = True
-    """lgdkit's addition to the paper's f: the denoiser also reads the image token features at the current
-    noisy grasp's centre (x_t / sqrt(ᾱ_t)), so it can place the rectangle on the part it is looking at rather
-    than from the global z_vl alone. False gives the paper's f exactly."""
+    denoiser_local: bool = False
+    """lgdkit's option beyond the paper's f: the denoiser also reads the image token features at the current
+    noisy grasp's centre (x_t / sqrt(ᾱ_t)). Off by default (the paper's f); at 600 steps it measured
+    0.230 vs 0.215 validation success, within noise (docs/benchmarks.md)."""
 
     # --- diffusion ---
     T: int = 1000

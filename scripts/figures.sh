@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Every figure in docs/benchmarks.md, measured on this machine with the embedded default model.
+# Outputs JSON under runs/figures/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+L=".venv/bin/lgdkit"
+O=runs/figures
+mkdir -p "$O"
+$L --quiet eval --model default --data data/test --json > "$O/eval_ddim10.json"
+$L --quiet eval --model default --data data/test --sampler ddpm --json > "$O/eval_ddpm1000.json"
+$L --quiet eval --model default --data data/test --empty-prompt --json > "$O/eval_empty_prompt.json"
+$L --quiet bench latency --runs 20 --threads 2 --json > "$O/latency.json"
+$L --quiet bench training --data data/train --steps 30 --threads 1 --json > "$O/training.json"
+$L --quiet bench sim --trials 30 --json > "$O/sim.json"

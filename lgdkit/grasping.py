@@ -81,8 +81,17 @@ class GraspPose:
     top_z_m: float
 
 
-def _backproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Camera-frame points [N, 3] of continuous pixel coordinates [N, 2] at depths [N]."""
+def _backproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray, dist=None) -> np.ndarray:
+    """Camera-frame points [N, 3] of continuous pixel coordinates [N, 2] (pixel i's centre at i + 0.5) at
+    depths [N]. ``dist``: OpenCV distortion coefficients (a calibration's), removed before back-projection."""
+    if dist is not None and np.any(np.asarray(dist, float) != 0):
+        import cv2
+
+        K_cv = np.asarray(K, np.float64).copy()
+        K_cv[:2, 2] -= 0.5  # OpenCV puts pixel i's centre at i
+        xy = cv2.undistortPoints((np.asarray(uv, np.float64) - 0.5).reshape(-1, 1, 2), K_cv,
+                                 np.asarray(dist, np.float64)).reshape(-1, 2)
+        return np.stack([xy[:, 0] * z, xy[:, 1] * z, np.asarray(z, np.float64) * np.ones(len(xy))], axis=1)
     x = (uv[:, 0] - K[0, 2]) / K[0, 0] * z
     y = (uv[:, 1] - K[1, 2]) / K[1, 1] * z
     return np.stack([x, y, z], axis=1)
@@ -107,7 +116,7 @@ def _rect_pixels(rect, shape, along_frac: float = 1.0) -> tuple[np.ndarray, np.n
 
 
 def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
-                         stroke_m: float = 0.085, z_min_m: float = 0.0) -> GraspPose:
+                         stroke_m: float = 0.085, z_min_m: float = 0.0, dist=None) -> GraspPose:
     """The 6-DoF top-down grasp for image rectangle ``rect`` (x, y, w, h, theta[, score]).
 
     The object's top is the 90th percentile height (base frame) of the depth points in the rectangle's
@@ -124,7 +133,7 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
         z = depth[rows, cols]
         ok = np.isfinite(z) & (z > 0)
         uv = np.stack([cols[ok] + 0.5, rows[ok] + 0.5], axis=1)
-        return _backproject(uv, z[ok], K) @ R.T + t
+        return _backproject(uv, z[ok], K, dist) @ R.T + t
 
     inner = points(*_rect_pixels(rect, depth.shape, 0.5))
     whole = points(*_rect_pixels(rect, depth.shape, 1.0))
@@ -138,7 +147,7 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
     x, y, w, _, th = rect[:5]
     axis_px = np.array([np.cos(th), -np.sin(th)])
     uv = np.array([[x, y], [x, y] - axis_px * w / 2, [x, y] + axis_px * w / 2])
-    rays = _backproject(uv, np.ones(3), K) @ R.T
+    rays = _backproject(uv, np.ones(3), K, dist) @ R.T
     if np.any(rays[:, 2] > -1e-3):
         raise UnreachableError("The camera looks too flat at the grasp to place it on the object.")
     P = t + rays * ((top_z - t[2]) / rays[:, 2])[:, None]
@@ -156,12 +165,12 @@ def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera
     return GraspPose(T, min(width, stroke_m), rect, top_z)
 
 
-def depth_cloud(depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:
+def depth_cloud(depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, dist=None) -> np.ndarray:
     """Base-frame points [N, 3] of every valid depth pixel."""
     depth = np.asarray(depth_m, dtype=np.float64)
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     uv = np.stack([cols + 0.5, rows + 0.5], axis=1)
-    return _backproject(uv, depth[rows, cols], K) @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+    return _backproject(uv, depth[rows, cols], K, dist) @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
 def jaws_collide(pose: GraspPose, cloud_base: np.ndarray, open_width_m: float, min_points: int = 3) -> bool:
@@ -549,9 +558,13 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     spec, text, target, part_index, obs = _setup_scene(robot, rng, scene, prompt)
     result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, None, timings=timings)
     source = obs.extras.get("T_base_camera_source", "backend")
-    K, T_base_camera = obs.K, obs.T_base_camera
+    K, T_base_camera, dist = obs.K, obs.T_base_camera, None
     if calib is not None:
-        K = np.asarray(calib.K, float)
+        # Calibration files hold OpenCV intrinsics (pixel i's centre at i); the loop's pixels are continuous
+        # (centre at i + 0.5), so the principal point moves by half a pixel. Distortion is removed per point.
+        K = np.asarray(calib.K, float).copy()
+        K[:2, 2] += 0.5
+        dist = np.asarray(calib.dist, float).reshape(-1)
         T_base_camera = calib.T_base_camera(robot.arm.kinematics.fk(robot.arm.joint_positions()))
         source = "calibration file"
     result.T_base_camera_source = source
@@ -600,11 +613,12 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     plan = None
     last_err = None
     home = np.asarray(prof.arm.home_rad, float)
-    cloud = depth_cloud(obs.depth_m, K, T_base_camera)
+    cloud = depth_cloud(obs.depth_m, K, T_base_camera, dist)
     poses = []
     for g in grasps:
         try:
-            poses.append(grasp_pose_from_rect(g, obs.depth_m, K, T_base_camera, prof.gripper.stroke_m, z_min))
+            poses.append(grasp_pose_from_rect(g, obs.depth_m, K, T_base_camera, prof.gripper.stroke_m, z_min,
+                                              dist))
         except UnreachableError as err:
             last_err = err
     # Candidates whose jaws would come down on something come last (stable: best first otherwise).

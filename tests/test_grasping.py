@@ -230,3 +230,33 @@ def test_bench_sim_rows_and_a_model_that_cannot_load(capsys):
     assert len(model) == 1 and "not run" in model[0], out
     assert main(["bench", "sim", "--trials", "1", "--detectors", "oracle,magic"]) == 2
     assert "Unknown detector 'magic'" in capsys.readouterr().err
+
+
+def test_backprojection_removes_a_calibrations_distortion():
+    import cv2
+
+    from lgdkit.grasping import _backproject
+
+    K = intrinsics(224, 224, 50.0)
+    dist = np.array([0.05, -0.2, 0.001, -0.001, 0.0])
+    pts = np.array([[0.05, -0.03, 0.5], [-0.1, 0.08, 0.6], [0.0, 0.0, 0.4]])
+    K_cv = K.copy()
+    K_cv[:2, 2] -= 0.5
+    uv_cv, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K_cv, dist)
+    uv = uv_cv.reshape(-1, 2) + 0.5  # continuous pixel coordinates
+    assert np.allclose(_backproject(uv, pts[:, 2], K, dist), pts, atol=1e-5)
+    assert not np.allclose(_backproject(uv, pts[:, 2], K), pts, atol=1e-4)  # ignoring it would be wrong
+
+
+def test_grasp_loop_with_the_committed_calibration_file():
+    from pathlib import Path
+
+    from lgdkit.calibration.result import load_calibration
+
+    path = Path(__file__).resolve().parent.parent / "calib" / "sim_fixed_camera.json"
+    calib = load_calibration(path, expect_profile="iiwa_2f85_sim_fixed_camera", expect_size=(224, 224))
+    assert calib.mode == "eye-to-hand"
+    res = run_trials("pick up the box", seed=2, detector="oracle", profile="iiwa_2f85_sim_fixed_camera",
+                     calib=str(path))
+    assert res[0].T_base_camera_source == "calibration file"
+    assert res[0].success, res[0]  # a box forgives the file's ~10 mm error (docs/robot.md)

@@ -38,7 +38,9 @@ def test_overfit_tiny_model_reaches_full_success(blocks, tmp_path):
     res = evaluate(str(tmp_path / "run"), blocks, show_progress=False)
     assert res["seen"] == 1.0 and res["unseen"] == 1.0 and res["wrong_object_rate"] == 0.0
     lines = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
-    assert any("val" in x for x in lines) and lines[0]["loss"] > lines[-2]["loss"]
+    logs = [x for x in lines if "l_diffusion" in x]
+    # the diffusion loss falls (the hinged contrastive term is noisy by design: ||eps||^2 - M)
+    assert any("val" in x for x in lines) and logs[0]["l_diffusion"] > 2 * logs[-1]["l_diffusion"]
 
 
 def test_refuses_to_overwrite_a_run_without_resume(blocks, tmp_path):

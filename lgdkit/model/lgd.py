@@ -110,7 +110,7 @@ class Denoiser(nn.Module):
         self.vl = mlp(cfg.d_vl, cfg.d_vlp, cfg.d_vlp)
         self.df = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
         self.est = mlp(GRASP_DIM, cfg.d_df, cfg.d_df)
-        self.loc = mlp(cfg.d_model, cfg.d_df, cfg.d_df)
+        self.loc = mlp(cfg.d_model, cfg.d_df, cfg.d_df) if cfg.denoiser_local else nn.Identity()
         d_in = cfg.d_ts + cfg.d_vlp + cfg.d_df + (cfg.d_df if cfg.use_x0_tilde else 0)
         d_in += cfg.d_df if cfg.denoiser_local else 0
         hid = cfg.denoiser_hidden

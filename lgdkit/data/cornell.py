@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.sample import Sample, SampleReader, Target
-from lgdkit.errors import DataFormatError, InputError
+from lgdkit.data.sample import GraspFileReader, Sample, Target
+from lgdkit.errors import DataFormatError
 
 GRASP_GLOBS = ("pcd*cpos.txt", "*/pcd*cpos.txt")
 
@@ -39,28 +39,16 @@ def read_cornell_rectangles(path: Path) -> np.ndarray:
     return from_cornell(corners[keep]) if keep.any() else np.zeros((0, 5), np.float32)
 
 
-class CornellDataset(SampleReader):
+class CornellDataset(GraspFileReader):
     """One sample per ``pcd*cpos.txt``; id = ``pcdXXXX``."""
 
     format_name = "cornell"
-
-    def __init__(self, root):
-        self.root = Path(root).absolute()
-        if not self.root.is_dir():
-            raise InputError(f"dataset directory {self.root} does not exist.")
-        self._files = sorted({p for g in GRASP_GLOBS for p in self.root.glob(g)})
-        if not self._files:
-            raise DataFormatError(f"{self.root} holds no Cornell grasp files (*/pcd*cpos.txt).")
-
-    def __len__(self) -> int:
-        return len(self._files)
-
-    def sample_id(self, i: int) -> str:
-        return self._files[self._check_index(i)].name[: -len("cpos.txt")]
+    grasp_globs = GRASP_GLOBS
+    grasp_suffix = "cpos.txt"
+    files_described = "Cornell grasp files (*/pcd*cpos.txt)"
 
     def __getitem__(self, i: int) -> Sample:
-        path = self._files[self._check_index(i)]
-        stem = path.name[: -len("cpos.txt")]
+        path, stem = self._grasp_file(i)
         image = path.with_name(stem + "r.png")
         depth = path.with_name(stem + "d.tiff")
         if not image.is_file():

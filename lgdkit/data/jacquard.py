@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.sample import Sample, SampleReader, Target
-from lgdkit.errors import DataFormatError, InputError
+from lgdkit.data.sample import GraspFileReader, Sample, Target
+from lgdkit.errors import DataFormatError
 
 GRASP_GLOBS = ("*_grasps.txt", "*/*_grasps.txt", "*/*/*_grasps.txt")
 SUFFIX = "_grasps.txt"
@@ -38,28 +38,16 @@ def read_jacquard_grasps(path: Path) -> np.ndarray:
     return g[valid_grasps(g)]
 
 
-class JacquardDataset(SampleReader):
+class JacquardDataset(GraspFileReader):
     """One sample per ``*_grasps.txt``; id = the file name without ``_grasps.txt``."""
 
     format_name = "jacquard"
-
-    def __init__(self, root):
-        self.root = Path(root).absolute()
-        if not self.root.is_dir():
-            raise InputError(f"dataset directory {self.root} does not exist.")
-        self._files = sorted({p for g in GRASP_GLOBS for p in self.root.glob(g)})
-        if not self._files:
-            raise DataFormatError(f"{self.root} holds no Jacquard grasp files (*_grasps.txt).")
-
-    def __len__(self) -> int:
-        return len(self._files)
-
-    def sample_id(self, i: int) -> str:
-        return self._files[self._check_index(i)].name[: -len(SUFFIX)]
+    grasp_globs = GRASP_GLOBS
+    grasp_suffix = SUFFIX
+    files_described = "Jacquard grasp files (*_grasps.txt)"
 
     def __getitem__(self, i: int) -> Sample:
-        path = self._files[self._check_index(i)]
-        stem = path.name[: -len(SUFFIX)]
+        path, stem = self._grasp_file(i)
         image = path.with_name(stem + "_RGB.png")
         depth = path.with_name(stem + "_perfect_depth.tiff")
         mask = path.with_name(stem + "_mask.png")

@@ -91,3 +91,36 @@ class SampleReader:
         if not -n <= i < n:
             raise IndexError(f"sample index {i} out of range for a dataset of {n}")
         return i % n
+
+
+class GraspFileReader(SampleReader):
+    """A reader with one sample per grasp-label file below ``root`` (Cornell, Jacquard).
+
+    Subclasses set ``grasp_globs`` (patterns relative to ``root``), ``grasp_suffix`` (the sample id is the
+    file name without it), ``files_described`` (for the "holds no ..." error) and implement ``__getitem__``.
+    """
+
+    grasp_globs: tuple[str, ...] = ()
+    grasp_suffix = ""
+    files_described = ""
+
+    def __init__(self, root):
+        from lgdkit.errors import DataFormatError, InputError
+
+        self.root = Path(root).absolute()
+        if not self.root.is_dir():
+            raise InputError(f"dataset directory {self.root} does not exist.")
+        self._files = sorted({p for g in self.grasp_globs for p in self.root.glob(g)})
+        if not self._files:
+            raise DataFormatError(f"{self.root} holds no {self.files_described}.")
+
+    def __len__(self) -> int:
+        return len(self._files)
+
+    def sample_id(self, i: int) -> str:
+        return self._grasp_file(i)[1]
+
+    def _grasp_file(self, i: int) -> tuple[Path, str]:
+        """The grasp file of sample ``i`` and its id (the file name without ``grasp_suffix``)."""
+        path = self._files[self._check_index(i)]
+        return path, path.name[: -len(self.grasp_suffix)]

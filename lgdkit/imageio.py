@@ -205,7 +205,36 @@ def _quiet_opencv() -> _NativeQuiet:
     return _native_quiet
 
 
-class VideoReader:
+class _CaptureFrames:
+    """What :class:`VideoReader` and :class:`Camera` share: ``read()`` / iteration over an OpenCV capture
+    ``self._cap`` as ``uint8 [H, W, 3]`` RGB, ``close()`` and the context manager. Subclasses open ``_cap`` and
+    name their source (for error messages) in ``_source_name``."""
+
+    _cap: cv2.VideoCapture
+
+    def _source_name(self) -> str:
+        raise NotImplementedError
+
+    def read(self) -> np.ndarray | None:
+        """The next frame, or None at the end (of the file, or when the camera stops delivering)."""
+        ok, frame = self._cap.read()
+        return to_rgb8(frame, self._source_name()) if ok and frame is not None else None
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    def close(self) -> None:
+        self._cap.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class VideoReader(_CaptureFrames):
     """Frames of a video file as ``uint8 [H, W, 3]`` RGB. Iterate it; use as a context manager."""
 
     def __init__(self, path: str | os.PathLike):
@@ -226,23 +255,8 @@ class VideoReader:
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
                      int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
 
-    def read(self) -> np.ndarray | None:
-        """The next frame, or None at the end."""
-        ok, frame = self._cap.read()
-        return to_rgb8(frame, str(self.path)) if ok and frame is not None else None
-
-    def __iter__(self) -> Iterator[np.ndarray]:
-        while (frame := self.read()) is not None:
-            yield frame
-
-    def close(self) -> None:
-        self._cap.release()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+    def _source_name(self) -> str:
+        return str(self.path)
 
 
 class VideoWriter:
@@ -302,7 +316,7 @@ def _open_capture(index: int) -> cv2.VideoCapture:
     return cv2.VideoCapture(index)
 
 
-class Camera:
+class Camera(_CaptureFrames):
     """An OpenCV camera: iterate it for ``uint8 [H, W, 3]`` RGB frames; use as a context manager."""
 
     def __init__(self, index: int, width: int | None = None, height: int | None = None):
@@ -319,23 +333,8 @@ class Camera:
         fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps and fps > 0 else 30.0
 
-    def read(self) -> np.ndarray | None:
-        """The next frame, or None when the camera stops delivering."""
-        ok, frame = self._cap.read()
-        return to_rgb8(frame, f"camera {self.index}") if ok and frame is not None else None
-
-    def __iter__(self) -> Iterator[np.ndarray]:
-        while (frame := self.read()) is not None:
-            yield frame
-
-    def close(self) -> None:
-        self._cap.release()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+    def _source_name(self) -> str:
+        return f"camera {self.index}"
 
 
 def open_camera(index: int, width: int | None = None, height: int | None = None) -> Camera:

@@ -205,6 +205,11 @@ def _quiet_opencv() -> _NativeQuiet:
     return _native_quiet
 
 
+def _fps_or_default(fps) -> float:
+    """``fps`` as a float; 30 where it is missing or not positive (OpenCV reports 0 when it does not know)."""
+    return float(fps) if fps and fps > 0 else 30.0
+
+
 class _CaptureFrames:
     """What :class:`VideoReader` and :class:`Camera` share: ``read()`` / iteration over an OpenCV capture
     ``self._cap`` as ``uint8 [H, W, 3]`` RGB, ``close()`` and the context manager. Subclasses open ``_cap`` and
@@ -250,7 +255,7 @@ class VideoReader(_CaptureFrames):
         if not opened:
             raise InputError(f"{p} is not a video OpenCV can decode.")
         fps = self._cap.get(cv2.CAP_PROP_FPS)
-        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self.fps = _fps_or_default(fps)
         self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.size = (int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
                      int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
@@ -273,7 +278,7 @@ class VideoWriter:
         if ext not in VIDEO_CODECS:
             raise InputError(f"cannot write video {self.path}: use .mp4 (mp4v) or .avi (MJPG); H.264 is not "
                              "available in this OpenCV build.")
-        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self.fps = _fps_or_default(fps)
         self._frame_size = size
         self.size: tuple[int, int] | None = None
         self.frames_written = 0
@@ -331,7 +336,7 @@ class Camera(_CaptureFrames):
         if height:
             self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
         fps = self._cap.get(cv2.CAP_PROP_FPS)
-        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self.fps = _fps_or_default(fps)
 
     def _source_name(self) -> str:
         return f"camera {self.index}"

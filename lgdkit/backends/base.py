@@ -64,7 +64,19 @@ class GripperStatus:
         return self.state == "holding"
 
 
-class _Connectable:
+class _ConnectedWhileIn:
+    """``with x:`` calls ``x.connect()`` on entry and ``x.disconnect()`` on exit (exceptions propagate)."""
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc):
+        self.disconnect()
+        return False
+
+
+class _Connectable(_ConnectedWhileIn):
     _connected = False
 
     def connect(self) -> None:
@@ -92,14 +104,6 @@ class _Connectable:
 
     def _disconnect(self) -> None:  # pragma: no cover - trivial default
         pass
-
-    def __enter__(self):
-        self.connect()
-        return self
-
-    def __exit__(self, *exc):
-        self.disconnect()
-        return False
 
 
 class ArmBackend(_Connectable, ABC):
@@ -318,7 +322,7 @@ class CameraBackend(_Connectable, ABC):
         return self._observe()
 
 
-class Robot:
+class Robot(_ConnectedWhileIn):
     """An arm, a gripper and a camera that connect and disconnect together (``with Robot(...) as r:``)."""
 
     def __init__(self, profile: RobotProfile, arm: ArmBackend, gripper: GripperBackend, camera: CameraBackend):
@@ -341,14 +345,6 @@ class Robot:
                 part.disconnect()
             except Exception as err:  # disconnect everything even if one part fails
                 log.warning("disconnecting %s failed: %s", type(part).__name__, err)
-
-    def __enter__(self):
-        self.connect()
-        return self
-
-    def __exit__(self, *exc):
-        self.disconnect()
-        return False
 
     def home(self) -> None:
         self.arm.move_joints(self.profile.arm.home_rad)

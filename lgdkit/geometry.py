@@ -482,6 +482,19 @@ def letterbox_image(image: np.ndarray, dst_size: int, pad_value: int = 0) -> tup
 # Dataset conventions
 
 
+def _from_clockwise_deg_rows(rows, what: str, n_cols: int, xywh_cols: tuple[int, int, int, int],
+                             theta_deg_col: int) -> np.ndarray:
+    """Label rows ``[N, n_cols]`` whose angle is in degrees clockwise on screen -> grasps float32 ``[N, 5]``
+    (``theta = -radians(theta_deg)``, normalised); ``what`` names the rows in the shape error."""
+    r = np.asarray(rows, dtype=np.float64)
+    if r.size == 0:
+        return np.zeros((0, 5), dtype=np.float32)
+    if r.ndim != 2 or r.shape[1] != n_cols:
+        raise InputError(f"{what} must have shape [N, {n_cols}], not {list(r.shape)}.")
+    theta = normalize_theta(-np.deg2rad(r[:, theta_deg_col]))
+    return np.stack([r[:, c] for c in xywh_cols] + [theta], axis=-1).astype(np.float32)
+
+
 def from_grasp_anything(rows) -> np.ndarray:
     """Grasp-Anything(++) label rows ``[N, 6] = (quality, x, y, w, h, theta_deg)`` -> grasps ``[N, 5]``.
 
@@ -495,13 +508,7 @@ def from_grasp_anything(rows) -> np.ndarray:
     angle sense: the file's ``theta_deg`` itself is measured clockwise on screen (from +x towards +y), and
     the sign flip turns it into our counter-clockwise angle.
     """
-    r = np.asarray(rows, dtype=np.float64)
-    if r.size == 0:
-        return np.zeros((0, 5), dtype=np.float32)
-    if r.ndim != 2 or r.shape[1] != 6:
-        raise InputError(f"Grasp-Anything labels must have shape [N, 6], not {list(r.shape)}.")
-    theta = normalize_theta(-np.deg2rad(r[:, 5]))
-    return np.stack([r[:, 1], r[:, 2], r[:, 3], r[:, 4], theta], axis=-1).astype(np.float32)
+    return _from_clockwise_deg_rows(rows, "Grasp-Anything labels", 6, xywh_cols=(1, 2, 3, 4), theta_deg_col=5)
 
 
 def to_grasp_anything(grasps, quality: float = 1.0) -> np.ndarray:
@@ -518,13 +525,7 @@ def from_jacquard(rows) -> np.ndarray:
     Jacquard's angle is clockwise on screen like Grasp-Anything's (the field's loader negates it the same
     way), so ``theta = -radians(theta_deg)``.
     """
-    r = np.asarray(rows, dtype=np.float64)
-    if r.size == 0:
-        return np.zeros((0, 5), dtype=np.float32)
-    if r.ndim != 2 or r.shape[1] != 5:
-        raise InputError(f"Jacquard grasps must have shape [N, 5], not {list(r.shape)}.")
-    theta = normalize_theta(-np.deg2rad(r[:, 2]))
-    return np.stack([r[:, 0], r[:, 1], r[:, 3], r[:, 4], theta], axis=-1).astype(np.float32)
+    return _from_clockwise_deg_rows(rows, "Jacquard grasps", 5, xywh_cols=(0, 1, 3, 4), theta_deg_col=2)
 
 
 def to_jacquard(grasps) -> np.ndarray:

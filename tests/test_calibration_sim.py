@@ -57,3 +57,39 @@ def test_sim_calibrates_the_profiles_fixed_overhead_camera():
     assert res.image_size == (480, 360) and res.views["used"] == 6 and not res.views["skipped"]
     assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.2
     assert abs(res.K[1, 1] - f) < 2.0
+
+
+def test_sim_calibrates_the_small_fixed_camera_profile():
+    """The 224 px fixed camera of iiwa_2f85_sim_fixed_camera: the board suited to that size, targets that keep
+    it large, in view and above the table, 4x supersampling; the board is found in nearly every view."""
+    from lgdkit.calibration.sim import SMALL_CAMERA_BOARD
+
+    res, err = run_sim_calibration("eye-to-hand", n_views=15, seed=0, spec=None,
+                                   profile="iiwa_2f85_sim_fixed_camera")
+    assert res.image_size == (224, 224) and res.board["dictionary"] == SMALL_CAMERA_BOARD.dictionary
+    assert res.views["used"] >= 13
+    assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.2
+    assert res.residuals["reprojection_rms_px"] < 0.5
+
+
+def test_targets_for_a_small_camera_keep_the_board_large_in_view_and_above_the_table():
+    from lgdkit.calibration.board import board_corners_m
+    from lgdkit.calibration.detect import project_points
+    from lgdkit.calibration.se3 import inv_T
+    from lgdkit.calibration.sim import SimCalibrationScene, distance_range, generate_targets
+
+    with SimCalibrationScene("eye-to-hand", None, profile="iiwa_2f85_sim_fixed_camera", floor=False) as scene:
+        cam = scene.camera
+        assert (cam.width, cam.height, cam.supersample) == (224, 224, 4)
+        near, far = distance_range(scene.spec, cam)
+        assert 0.25 < near < far < 0.6
+        targets = generate_targets(scene, 6, seed=1)
+        w, h = scene.spec.size_m
+        m = scene.spec.margin_m
+        outline = np.array([[-m, -m, 0], [w + m, -m, 0], [w + m, h + m, 0], [-m, h + m, 0]])
+        for T_bf in targets:
+            T_base_board = T_bf @ scene.Y
+            assert (T_base_board[:3, :3] @ outline.T + T_base_board[:3, 3:])[2].min() >= 0.03
+            px = project_points(inv_T(scene.X) @ T_base_board, board_corners_m(scene.spec), cam.K, np.zeros(5))
+            assert px.min() >= 15 and px.max() <= 224 - 15
+            assert np.ptp(px, axis=0).max() > 60  # large: a third of the image for the inner corners alone

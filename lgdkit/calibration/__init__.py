@@ -84,7 +84,10 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
 
         if n_views < min_views:
             raise InputError(f"--views must be at least {min_views}, got {n_views}.")
-        with SimCalibrationScene(mode, spec, profile=robot_profile or "iiwa_2f85_sim") as scene:
+        # No board given: the sim board suited to the camera's size (a smaller board for a 224 px camera).
+        with SimCalibrationScene(mode, None if board is None else spec,
+                                 profile=robot_profile or "iiwa_2f85_sim") as scene:
+            spec = scene.spec
             K = dist = None
             if intrinsics is not None:
                 K, dist, _ = load_intrinsics(intrinsics, expect_size=(scene.camera.width, scene.camera.height))

@@ -141,6 +141,23 @@ def default_truth(mode: str, spec: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     return X, Y
 
 
+SMALL_IMAGE_PX = 400
+"""Cameras whose shorter image side is under this get :data:`SMALL_CAMERA_BOARD` and
+:data:`SMALL_IMAGE_SUPERSAMPLE` by default."""
+SMALL_IMAGE_SUPERSAMPLE = 4
+"""Supersampling of a small profile camera's render: at 224 px, 4x4 area-averaging (vs 2x2) halves the
+hand-eye error (measured, docs/calibration.md): edges and corners carry sub-pixel information."""
+SMALL_CAMERA_BOARD = BoardSpec(squares_x=5, squares_y=4, square_m=0.040, marker_m=0.030, dictionary="DICT_4X4_50")
+"""The sim board for small cameras (224 px): 200 x 160 mm, so it fits, large, in the view of a camera 0.5 m
+above the table; 4x4-bit markers (6 cells across with the border instead of 7) decode at ~3 px per cell."""
+
+
+def board_for_camera(width_px: int, height_px: int) -> BoardSpec:
+    """The default sim board for an image of this size (:data:`SMALL_CAMERA_BOARD` below
+    :data:`SMALL_IMAGE_PX`, else the default 7 x 5 board)."""
+    return SMALL_CAMERA_BOARD if min(width_px, height_px) < SMALL_IMAGE_PX else BoardSpec()
+
+
 class SimCalibrationScene:
     """A pybullet calibration rig (:class:`~lgdkit.calibration.pipeline.CalibrationRig`): robot, board, camera.
 
@@ -154,9 +171,10 @@ class SimCalibrationScene:
     calibrated is the profile's (its ``T_base_camera``, size, and the field of view of its ``K``) and the board
     sits beside the gripper (:func:`side_mounted_board`). ``camera``: the simulated camera (default
     :class:`SimCamera`). ``floor``: draw a grey floor (a realistic background; about 2x the render time).
+    ``spec=None``: the board suited to the camera's size (:func:`board_for_camera`).
     """
 
-    def __init__(self, mode: str, spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
+    def __init__(self, mode: str, spec: BoardSpec | None = BoardSpec(), camera: SimCamera | None = None,
                  X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
                  floor: bool = True, robot: str = "backend", profile: str | RobotProfile = "iiwa_2f85_sim"):
         import pybullet as p
@@ -164,25 +182,36 @@ class SimCalibrationScene:
         check_mode(mode)
         if robot not in ("backend", "iiwa"):
             raise InputError(f"Unknown sim robot '{robot}' (backend or iiwa).")
-        self.mode, self.spec = mode, spec
-        X0, Y0 = default_truth(mode, spec)
+        self.mode = mode
         self._p = p
         self._tmp = Path(tempfile.mkdtemp(prefix="lgdkit_calib_"))
         self._robot = None
         self.client = None
+        self.profile_K = None
+        """The profile's K of the camera calibrated (fixed camera, eye-to-hand), else None."""
         try:
             if robot == "backend":
                 self._connect_backend(profile)
                 cam_cfg = self._robot.profile.camera
-                if mode == "eye-to-hand" and cam_cfg.source == "fixed" and cam_cfg.T_base_camera is not None:
-                    X0, Y0 = np.asarray(cam_cfg.T_base_camera, np.float64), side_mounted_board(spec)
-                    if camera is None and cam_cfg.K is not None:
-                        fy = float(np.asarray(cam_cfg.K)[1, 1])
+                fixed = mode == "eye-to-hand" and cam_cfg.source == "fixed" and cam_cfg.T_base_camera is not None
+                if fixed and cam_cfg.K is not None:
+                    self.profile_K = np.asarray(cam_cfg.K, np.float64)
+                    if camera is None:
+                        fy = float(self.profile_K[1, 1])
+                        small = min(cam_cfg.width_px, cam_cfg.height_px) < SMALL_IMAGE_PX
                         camera = SimCamera(width=cam_cfg.width_px, height=cam_cfg.height_px,
-                                           fov_y_deg=float(np.degrees(2 * np.arctan(cam_cfg.height_px / 2 / fy))))
+                                           fov_y_deg=float(np.degrees(2 * np.arctan(cam_cfg.height_px / 2 / fy))),
+                                           supersample=SMALL_IMAGE_SUPERSAMPLE if small else 2)
             else:
+                fixed = False
                 self._connect_iiwa()
             self.camera = SimCamera() if camera is None else camera
+            if spec is None:
+                spec = board_for_camera(self.camera.width, self.camera.height)
+            self.spec = spec
+            X0, Y0 = default_truth(mode, spec)
+            if fixed:
+                X0, Y0 = np.asarray(cam_cfg.T_base_camera, np.float64), side_mounted_board(spec)
             self.X = X0 if X is None else np.asarray(X, np.float64)
             self.Y = Y0 if Y is None else np.asarray(Y, np.float64)
             c = self.client
@@ -381,22 +410,41 @@ class SimCalibrationScene:
         self.close()
 
 
-def generate_targets(scene: SimCalibrationScene, n_views: int, seed: int = 0, distance_m=(0.45, 0.70),
+def distance_range(spec: BoardSpec, camera: SimCamera, fill=(0.45, 0.75)) -> tuple[float, float]:
+    """Camera-board distances (metres) at which the board, seen square on, spans ``fill`` (min, max) of the
+    image: the board's longer side (with its margin) against the image's shorter side."""
+    w, h = spec.size_m
+    long_m = max(w, h) + 2 * spec.margin_m
+    f = float(camera.K[1, 1])
+    short_px = min(camera.width, camera.height)
+    return f * long_m / (fill[1] * short_px), f * long_m / (fill[0] * short_px)
+
+
+def generate_targets(scene: SimCalibrationScene, n_views: int, seed: int = 0, distance_m=None,
                      tilt_deg=(15.0, 40.0), roll_deg: float = 35.0, image_margin_px: float = 15.0,
-                     candidates_per_view: int = 6) -> list[np.ndarray]:
+                     candidates_per_view: int = 6, min_square_px: float = 20.0,
+                     floor_clearance_m: float = 0.03) -> list[np.ndarray]:
     """``n_views`` flange poses that show the whole board to the camera from well-spread viewpoints.
 
     Board poses in the camera are sampled (distance, position in the image, tilt about a random in-plane axis,
-    roll about the normal); those whose board leaves the image or the robot cannot reach are dropped; then a
-    greedy farthest-point pick over (rotation, image position, distance) keeps the most spread-out ones.
+    roll about the normal); the distance range defaults to :func:`distance_range` (the board large in this
+    camera's image, from its K). Dropped before any move: boards that leave the image (less
+    ``image_margin_px``), whose smallest projected square side is under ``min_square_px`` (markers too small
+    to decode), that would dip within ``floor_clearance_m`` of the table top (base z = 0; eye-to-hand, where
+    the board moves), that the robot cannot reach or that the arm hides. A greedy farthest-point pick over
+    (rotation, image position, distance) then keeps the most spread-out ones.
     """
     rng = np.random.default_rng(seed)
     spec, cam = scene.spec, scene.camera
     K = cam.K
+    if distance_m is None:
+        distance_m = distance_range(spec, cam)
     corners = board_corners_m(spec)
     w, h = spec.size_m
     outline = np.array([[-spec.margin_m, -spec.margin_m, 0], [w + spec.margin_m, -spec.margin_m, 0],
                         [w + spec.margin_m, h + spec.margin_m, 0], [-spec.margin_m, h + spec.margin_m, 0]])
+    sq = spec.square_m
+    grid = np.array([[i * sq, j * sq, 0.0] for j in range(spec.squares_y + 1) for i in range(spec.squares_x + 1)])
     centre = np.array([w / 2, h / 2, 0.0])
     want = n_views * candidates_per_view
     cands, feats = [], []
@@ -418,7 +466,15 @@ def generate_targets(scene: SimCalibrationScene, n_views: int, seed: int = 0, di
             continue
         if (T_cb[:3, :3] @ np.array([0, 0, 1.0]))[2] < 0.3 or (T_cb[:3, :3] @ corners.T + T_cb[:3, 3:])[2].min() <= 0:
             continue  # the printed side must face the camera
+        g = project_points(T_cb, grid, K, np.zeros(5)).reshape(spec.squares_y + 1, spec.squares_x + 1, 2)
+        sides = np.concatenate([np.linalg.norm(np.diff(g, axis=0), axis=-1).ravel(),
+                                np.linalg.norm(np.diff(g, axis=1), axis=-1).ravel()])
+        if sides.min() < min_square_px:
+            continue  # too small (or too oblique) in this camera for its markers to be decoded
         if scene.mode == "eye-to-hand":
+            T_base_board = scene.X @ T_cb
+            if (T_base_board[:3, :3] @ outline.T + T_base_board[:3, 3:])[2].min() < floor_clearance_m:
+                continue  # the board would dip into the table (hidden, and the robot would hit it)
             T_bf = scene.X @ T_cb @ inv_T(scene.Y)
         else:
             T_bf = scene.Y @ inv_T(T_cb) @ inv_T(scene.X)
@@ -453,19 +509,20 @@ def error_vs_truth(result: CalibrationResult, X_true: np.ndarray, K_true: np.nda
 
 
 def run_sim_calibration(mode: str = "eye-to-hand", n_views: int = 15, seed: int = 0,
-                        spec: BoardSpec = BoardSpec(), camera: SimCamera | None = None,
+                        spec: BoardSpec | None = BoardSpec(), camera: SimCamera | None = None,
                         known_intrinsics: bool = False, floor: bool = True, robot: str = "backend",
                         profile: str | RobotProfile = "iiwa_2f85_sim",
                         **calib_kwargs) -> tuple[CalibrationResult, dict]:
     """Calibrate the simulated setup end to end; returns (result, error_vs_truth).
 
     ``known_intrinsics``: use the simulator's true K instead of calibrating it from the same views.
+    ``spec=None``: the board suited to the camera (:func:`board_for_camera`).
     ``calib_kwargs`` go to :func:`~lgdkit.calibration.pipeline.calibrate_views`.
     """
     with SimCalibrationScene(mode, spec, camera, floor=floor, robot=robot, profile=profile) as scene:
         targets = generate_targets(scene, n_views, seed=seed)
         views, skipped = collect_views(scene, targets)
         K = scene.camera.K if known_intrinsics else None
-        result = calibrate_views(views, spec, mode, scene.robot_profile, K=K, skipped=skipped,
+        result = calibrate_views(views, scene.spec, mode, scene.robot_profile, K=K, skipped=skipped,
                                  flange_link=scene.pose_link, **calib_kwargs)
         return result, error_vs_truth(result, scene.X, scene.camera.K)

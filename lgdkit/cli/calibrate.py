@@ -33,7 +33,9 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="eye-to-hand: fixed camera, board on the flange; eye-in-hand: camera on the flange")
     g.add_argument("--views", type=int, default=15, help="number of robot poses in sim (default 15)")
     g.add_argument("--seed", type=int, default=0, help="seed of the sim pose generator")
-    g.add_argument("--board", default=None, help="board spec JSON (default: the default 7x5 40/30 mm board)")
+    g.add_argument("--board", default=None,
+                   help="board spec JSON (default: the 7x5 40/30 mm board; in sim, a 5x4 DICT_4X4_50 board "
+                        "for cameras under 400 px)")
     g.add_argument("--poses", default=None, help="CSV: image,x_m,y_m,z_m,qx,qy,qz,qw (flange in robot base)")
     g.add_argument("--images", default=None, help="folder of the images named in --poses (or for intrinsics)")
     g.add_argument("--robot", default=None,

@@ -259,4 +259,4 @@ def test_grasp_loop_with_the_committed_calibration_file():
     res = run_trials("pick up the box", seed=2, detector="oracle", profile="iiwa_2f85_sim_fixed_camera",
                      calib=str(path))
     assert res[0].T_base_camera_source == "calibration file"
-    assert res[0].success, res[0]  # a box forgives the file's ~10 mm error (docs/robot.md)
+    assert res[0].success, res[0]  # the committed calibration (0.5 mm, docs/calibration.md)

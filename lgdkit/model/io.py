@@ -50,6 +50,9 @@ def write_model_dir(model, out_dir, dtype: torch.dtype | None = None, extra: dic
         (tmp / "config.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
         if extra_writer is not None:
             extra_writer(tmp)  # more files that must land atomically with the weights
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private; a checkpoint (or packaged asset) is for reading
+        for f in tmp.iterdir():
+            os.chmod(f, 0o644)
         replace_dir(tmp, out_dir)
     finally:
         if tmp.exists():

@@ -138,9 +138,9 @@ def test_can_gripper_trial_and_recording(tmp_path):
     assert out.stat().st_size > 10_000
 
 
-def test_model_detector_without_a_model_says_so():
+def test_model_detector_without_a_model_says_so(tmp_path):
     with pytest.raises((ModelFileError, NotAvailableError), match="--detector oracle|not available"):
-        run_trials("grasp the red mug", detector="model", model="default")
+        run_trials("grasp the red mug", detector="model", model=str(tmp_path / "no_such_model"))
     with pytest.raises(InputError, match="backend 'fake'"):
         run_trials("grasp the red mug", backend="fake", detector="oracle")
 
@@ -260,3 +260,9 @@ def test_grasp_loop_with_the_committed_calibration_file():
                      calib=str(path))
     assert res[0].T_base_camera_source == "calibration file"
     assert res[0].success, res[0]  # the committed calibration (0.5 mm, docs/calibration.md)
+
+
+def test_one_trial_with_the_embedded_default_model():
+    res = run_trials("grasp the red mug", scene="single", seed=0, detector="model", model="default")
+    assert len(res) == 1 and res[0].prompt == "grasp the red mug"
+    assert res[0].success or res[0].failure  # a verdict either way, judged by the simulator

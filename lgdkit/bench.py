@@ -54,6 +54,9 @@ def bench_latency(model="default", runs: int = 20, steps: int | None = None, sam
     core = m.core
     with torch.no_grad():
         eager = _time(lambda: m.predict(img, prompt, samples=samples, steps=steps, prompt_cache=cache), runs)
+        m._prompt_cache.clear()
+        eager_full = _time(lambda: (m._prompt_cache.clear(), m.predict(img, prompt, samples=samples, steps=steps)),
+                           runs)
         text = _time(lambda: core.encode_prompt(prompt), runs)
         lb, *_ = core.letterbox(timg)
         vision = _time(lambda: core.encode_image(lb), runs)
@@ -76,6 +79,7 @@ def bench_latency(model="default", runs: int = 20, steps: int | None = None, sam
     return {
         "threads": torch.get_num_threads(), "image_size": cfg.image_size, "samples": samples, "runs": runs,
         "eager_p50_ms": round(_pct(eager, 0.5), 1), "eager_p95_ms": round(_pct(eager, 0.95), 1),
+        "eager_uncached_p50_ms": round(_pct(eager_full, 0.5), 1),
         "torchscript_p50_ms": round(_pct(script, 0.5), 1), "torchscript_p95_ms": round(_pct(script, 0.95), 1),
         "torchscript_includes_text_encoder": True,
         "ddim_steps": steps, "ddim_p50_ms": round(_pct(sampling, 0.5), 1),

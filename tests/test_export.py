@@ -88,3 +88,13 @@ def test_detect_refuses_bad_model_files_with_one_line(kind, tiny_ckpt, tmp_path,
     err = capfd.readouterr().err
     assert rc == 2
     assert err.strip().count("\n") == 0 and "Traceback" not in err and err.startswith("lgdkit detect: error:")
+
+
+def test_bench_latency_reports_every_figure(tiny_ckpt):
+    from lgdkit.bench import bench_latency
+
+    r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm_runs=1)
+    for k in ("eager_p50_ms", "eager_uncached_p50_ms", "torchscript_p50_ms", "ddim_steps", "ddim_p50_ms",
+              "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
+        assert r[k] > 0, k
+    assert r["ddpm1000_p50_ms"] > r["ddim_p50_ms"] and r["export_max_abs_diff"] <= 1e-2

@@ -53,7 +53,7 @@ def run_latency(args) -> int:
           f"{r['runs']} runs, cached prompt):")
     print(f"  eager        p50 {r['eager_p50_ms']:7.1f} ms   p95 {r['eager_p95_ms']:7.1f} ms")
     print(f"  TorchScript  p50 {r['torchscript_p50_ms']:7.1f} ms   p95 {r['torchscript_p95_ms']:7.1f} ms "
-          "(encodes the prompt each call)")
+          f"(encodes the prompt each call; eager doing the same: p50 {r['eager_uncached_p50_ms']:.1f} ms)")
     print(f"  sampler: DDIM {r['ddim_steps']} steps p50 {r['ddim_p50_ms']} ms vs DDPM 1000 steps "
           f"{r['ddpm1000_p50_ms']} ms ({r['ddim_speedup']}x)")
     s = r["split_p50_ms"]

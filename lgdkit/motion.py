@@ -16,6 +16,7 @@ Shapes and units: joint vectors are ``float64 [dof]`` in radians; a trajectory h
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import os
 import sys
@@ -271,6 +272,8 @@ def quiet_native_stdout():
             try:
                 yield
             finally:
+                with contextlib.suppress(Exception):
+                    ctypes.CDLL(None).fflush(None)  # flush C buffers while they still point at /dev/null
                 os.dup2(saved, fd)
     finally:
         os.close(saved)

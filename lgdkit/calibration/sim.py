@@ -11,12 +11,8 @@ kinematics of the measured joints), as a real controller would. The camera model
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import logging
-import os
 import shutil
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +28,7 @@ from lgdkit.calibration.pipeline import calibrate_views, collect_views
 from lgdkit.calibration.result import CalibrationResult
 from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
 from lgdkit.errors import InputError, SafetyError, UnreachableError
+from lgdkit.motion import quiet_native_stdout
 
 if TYPE_CHECKING:
     from lgdkit.backends.config import RobotProfile
@@ -75,29 +72,6 @@ class SimCamera:
         cx = (s * self.width / 2.0 + 0.5) / s - 0.5
         cy = (s * self.height / 2.0 - 1.0 + 0.5) / s - 0.5
         return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
-
-
-@contextlib.contextmanager
-def _quiet_c_stdout():
-    """Silence C-level stdout (pybullet prints ``argv[0]=`` on connect), which would corrupt ``--json`` output."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, ValueError, OSError):  # pytest capture or no real stdout: nothing to protect
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
-            try:
-                yield
-            finally:
-                with contextlib.suppress(Exception):
-                    ctypes.CDLL(None).fflush(None)  # flush C buffers while they still point at /dev/null
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
 
 
 def _rot(axis, deg: float) -> np.ndarray:
@@ -229,7 +203,7 @@ class SimCalibrationScene:
         from lgdkit.backends import create_robot
 
         self._robot = create_robot("sim", profile)
-        with _quiet_c_stdout():
+        with quiet_native_stdout():
             self._robot.connect()
         self.arm = self._robot.arm
         self.client = self._robot.world.client
@@ -243,7 +217,7 @@ class SimCalibrationScene:
         from pybullet_utils.bullet_client import BulletClient
 
         p = self._p
-        with _quiet_c_stdout():
+        with quiet_native_stdout():
             self.client = BulletClient(p.DIRECT)
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())

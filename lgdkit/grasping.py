@@ -274,7 +274,7 @@ class ModelDetector:
 
     name = "model"
 
-    def __init__(self, model: str = "default", samples: int = 8, steps: int | None = None, seed: int = 0,
+    def __init__(self, model: str = "default", samples: int | None = None, steps: int | None = None, seed: int = 0,
                  device: str = "cpu"):
         import lgdkit
 
@@ -293,9 +293,11 @@ class ModelDetector:
         return g[np.argsort(-g[:, 5], kind="stable")]
 
 
-def make_detector(detector: str, model: str = "default", samples: int = 8, seed: int = 0, stroke_m: float = 0.085):
+def make_detector(detector: str, model: str = "default", samples: int | None = None, seed: int = 0,
+                  stroke_m: float = 0.085):
+    """``samples`` None: the model's own default K (the oracle keeps 8 candidates)."""
     if detector == "oracle":
-        return OracleDetector(samples=samples, seed=seed, stroke_m=stroke_m)
+        return OracleDetector(samples=samples or 8, seed=seed, stroke_m=stroke_m)
     if detector == "model":
         return ModelDetector(model, samples=samples, seed=seed)
     raise InputError(f"Unknown detector '{detector}' (model, oracle).")
@@ -683,7 +685,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
 def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "single", seed: int = 0,
                trials: int = 1, detector: str = "model", model: str = "default", gripper: str = "sim",
                calib: str | None = None, record: str | None = None, gui: bool = False,
-               profile: str = "iiwa_2f85_sim", samples: int = 8, frames: int | None = None,
+               profile: str = "iiwa_2f85_sim", samples: int | None = None, frames: int | None = None,
                on_trial=None) -> list[TrialResult]:
     """Run ``trials`` grasp trials; ``on_trial(result)`` is called after each (the CLI prints JSON lines).
 
@@ -747,7 +749,7 @@ FIXED_CAMERA_PROFILE = "iiwa_2f85_sim_fixed_camera"
 
 def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors=("oracle", "model"),
               gripper: str = "sim", profile: str | None = None, calib: str | None = None,
-              scenes=("single", "cluttered"), samples: int = 8, on_trial=None) -> dict:
+              scenes=("single", "cluttered"), samples: int | None = None, on_trial=None) -> dict:
     """The paper's Table 4 in simulation: ``trials`` single-object and ``trials`` cluttered trials (fixed
     seeds: trial i of scene kind k uses the same scene for every detector), for each detector.
 

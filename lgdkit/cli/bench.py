@@ -36,7 +36,7 @@ def register(sub, verb: str, help_text: str) -> None:
     sim.add_argument("--robot", default=None,
                      help="robot profile (default iiwa_2f85_sim; iiwa_2f85_sim_fixed_camera with --calib)")
     sim.add_argument("--calib", default=None, help="use this calibration instead of the sim's true camera pose")
-    sim.add_argument("--samples", type=int, default=8, help="grasp samples per detection (K)")
+    sim.add_argument("--samples", type=int, default=None, help="grasp samples per detection (K; default: the model's)")
     sim.add_argument("--json", action="store_true")
     sim.set_defaults(func=run_sim)
 

@@ -20,7 +20,7 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--detector", default="model", choices=["model", "oracle"],
                    help="the LGD model, or ground-truth grasps from the simulator")
     p.add_argument("--model", default="default", help="'default' (embedded model) or a checkpoint directory")
-    p.add_argument("--samples", type=int, default=8, help="grasp samples per detection (K)")
+    p.add_argument("--samples", type=int, default=None, help="grasp samples per detection (K; default: the model's)")
     p.add_argument("--frames", type=int, default=None,
                    help="frames fused by the grasp tracker per detection (default: 3 for the model, 1 for the oracle)")
     p.add_argument("--gripper", default="sim", choices=["sim", "can"],

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import torch
 
+from lgdkit.data.native import decode_seg, read_seg
 from lgdkit.geometry import grasp_success
 
 log = logging.getLogger(__name__)
@@ -65,8 +66,6 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
         if s.template is not None and s.template in heldout:
             res["heldout"].append(ok)
         if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
-            from lgdkit.data.native import decode_seg, read_seg
-
             if s.scene_id not in seg_cache:
                 seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
             obj = seg_cache[s.scene_id]

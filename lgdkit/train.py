@@ -236,7 +236,7 @@ def train(opts: TrainOptions) -> dict:
             last = logs
             if rank == 0 and (step % opts.log_every == 0 or step == total):
                 rate = n_seen / (time.perf_counter() - t_start)
-                rec = {"step": step, "epoch": epoch, "lr": opts.lr and lr_at(step, total, opts),
+                rec = {"step": step, "epoch": epoch, "lr": opt.param_groups[0]["lr"],
                        "grad_norm": float(gnorm), "samples_per_s": round(rate, 1), **logs}
                 with open(metrics, "a") as f:
                     f.write(json.dumps(rec) + "\n")

@@ -43,6 +43,9 @@ class TrainOptions:
     epochs: float = 10.0
     max_steps: int | None = None
     """Stop after this many optimiser steps (overrides epochs)."""
+    stop_after: int | None = None
+    """End this process (with a checkpoint) after this step without changing the LR schedule; --resume
+    continues it (time-boxing a run)."""
     batch_size: int = 64
     lr: float = 5e-4
     weight_decay: float = 0.01
@@ -212,7 +215,7 @@ def train(opts: TrainOptions) -> dict:
         shard = perm[rank::world]
         first = step - epoch * steps_per_epoch  # resume mid-epoch at the same batch
         for b in range(max(0, first), steps_per_epoch):
-            if step >= total:
+            if step >= total or (opts.stop_after is not None and step >= opts.stop_after):
                 break
             idx = shard[b * per_rank:(b + 1) * per_rank]
             if len(idx) == 0:
@@ -255,7 +258,7 @@ def train(opts: TrainOptions) -> dict:
         else:
             epoch += 1
             continue
-        if step >= total:
+        if step >= total or (opts.stop_after is not None and step >= opts.stop_after):
             break
         epoch += 1
     bar.close()

@@ -86,3 +86,14 @@ def test_torchrun_two_processes(blocks, tmp_path):
     summary = json.loads([x for x in out.stdout.splitlines() if x.startswith("{")][0])
     assert summary["world_size"] == 2 and summary["step"] == 3
     assert (tmp_path / "ddp/checkpoint/model.safetensors").exists()
+
+
+def test_stop_after_then_resume_keeps_the_schedule(blocks, tmp_path):
+    train(_opts(blocks, tmp_path / "ref", max_steps=20))
+    s = train(_opts(blocks, tmp_path / "boxed", max_steps=20, stop_after=10))
+    assert s["step"] == 10
+    train(_opts(blocks, tmp_path / "boxed", max_steps=20, resume=True))
+    ref = load_file(str(tmp_path / "ref/checkpoint/model.safetensors"))
+    got = load_file(str(tmp_path / "boxed/checkpoint/model.safetensors"))
+    for k in ref:
+        torch.testing.assert_close(got[k], ref[k], atol=1e-5, rtol=1e-4)

@@ -18,6 +18,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--out", default="runs/lgd", help="run directory (checkpoint/, metrics.jsonl)")
     p.add_argument("--epochs", type=float, default=10.0)
     p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--stop-after", type=int, default=None, metavar="STEP",
+                   help="end this run after STEP (checkpointed) without changing the schedule; --resume continues")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--seed", type=int, default=0)
@@ -55,6 +57,7 @@ def run(args) -> int:
 
     opts = TrainOptions(data=args.data, out=args.out, preset=args.preset, model_overrides=parse_overrides(args.set),
                         format=args.format, val_data=args.val_data, epochs=args.epochs, max_steps=args.max_steps,
+                        stop_after=args.stop_after,
                         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                         warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, val_every=args.val_every,
                         ckpt_every=args.ckpt_every, resume=args.resume, empty_prompt=args.empty_prompt,

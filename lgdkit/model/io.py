@@ -144,17 +144,21 @@ def load_model(name_or_path="default", device: str = "cpu", text_weights: str | 
     return model.to(device).eval()
 
 
-def pack_model(src, dst=DEFAULT_MODEL, dtype: torch.dtype = torch.float16) -> Path:
+def pack_model(src, dst=DEFAULT_MODEL, dtype: torch.dtype = torch.float16, samples: int | None = None) -> Path:
     """Copy a checkpoint's inference weights (the EMA weights, without training state) to ``dst``, in
-    ``dtype`` (fp16 halves the embedded default model; loading casts back to float32)."""
+    ``dtype`` (fp16 halves the embedded default model; loading casts back to float32); ``samples`` sets the
+    packed model's default K."""
     model = load_model(src)
+    if samples is not None:
+        model.cfg.samples = int(samples)
     meta = json.loads((resolve_model_dir(src) / "config.json").read_text())
     extra = {k: v for k, v in meta.items() if k not in ("format", "format_version", "lgdkit_version", "config")}
     extra["packed_from"] = str(src)
     return write_model_dir(model, dst, dtype=dtype, extra=extra)
 
 
-if __name__ == "__main__":  # python -m lgdkit.model.io SRC [DST]: pack a checkpoint as the default model
+if __name__ == "__main__":  # python -m lgdkit.model.io SRC [DST] [SAMPLES]: pack a checkpoint as the default model
     import sys
 
-    print(pack_model(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else DEFAULT_MODEL))
+    print(pack_model(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else DEFAULT_MODEL,
+                     samples=int(sys.argv[3]) if len(sys.argv) > 3 else None))

@@ -2,7 +2,7 @@
 
 1. renders a fresh tabletop scene with the data generator (so no image has to ship with the package);
 2. ``lgdkit detect`` on it for a prompt that names one object, writing an overlay with the attention map;
-3. ``lgdkit grasp --backend sim`` for the same kind of prompt, recording a video of the trial.
+3. ``lgdkit grasp --backend sim "grasp the red mug" --trials 3``, recording a video of the trials.
 Outputs go to ``out/demo/``.
 """
 
@@ -37,7 +37,9 @@ def main(out_dir: str = "out/demo") -> int:
     video = out / "grasp.mp4"
     detector = "model" if have_model else "oracle"
     print(f"[demo] 3/3 lgdkit grasp --backend sim with the {detector} detector, recording {video} ...")
-    args = ["grasp", "--backend", "sim", "grasp the red mug", "--detector", detector, "--record", str(video), "--json"]
+    # three trials (three scenes), so the summary line shows a rate rather than one draw
+    args = ["grasp", "--backend", "sim", "grasp the red mug", "--detector", detector, "--trials", "3",
+            "--record", str(video), "--json"]
     rc |= cli(args)
     print(f"[demo] done: overlay and video in {out}/ (video: {video})")
     return rc

@@ -204,3 +204,30 @@ def test_no_text_mode_ignores_the_prompt():
     t = LGD(make_config("tiny")).eval()
     assert not np.array_equal(t.predict(img, "grasp the red mug", samples=3, steps=3, seed=1).grasps,
                               t.predict(img, "something else entirely", samples=3, steps=3, seed=1).grasps)
+
+
+def test_attention_loss_is_the_kl_to_the_grasp_centre_histogram():
+    from lgdkit.model.lgd import LGD
+
+    m = LGD(make_config("tiny", lambda_attention=1.0))
+    head = m.core.head
+    g = head.grid  # 4 x 4 patches of 16 px at 64 px
+    # two grasps in patch (row 1, col 2), one in patch (row 3, col 0), one masked out
+    grasps = torch.tensor([[[40.0, 20, 10, 5, 0], [36.0, 30, 10, 5, 0], [5.0, 60, 10, 5, 0], [60.0, 60, 1, 1, 0]]])
+    gmask = torch.tensor([[True, True, True, False]])
+    p = torch.zeros(1, g * g)
+    p[0, 1 * g + 2], p[0, 3 * g + 0] = 2 / 3, 1 / 3
+    assert head.attention_loss(p, grasps, gmask, 64.0).item() == pytest.approx(0.0, abs=1e-5)
+    uniform = torch.full((1, g * g), 1 / (g * g))
+    kl = (2 / 3) * np.log((2 / 3) * 16) + (1 / 3) * np.log((1 / 3) * 16)
+    assert head.attention_loss(uniform, grasps, gmask, 64.0).item() == pytest.approx(kl, rel=1e-5)
+    # samples without grasps do not count
+    both = head.attention_loss(torch.cat([p, uniform]), torch.cat([grasps, grasps]),
+                               torch.cat([gmask, torch.zeros_like(gmask)]), 64.0)
+    assert both.item() == pytest.approx(0.0, abs=1e-5)
+    batch = {"image": torch.zeros(1, 3, 64, 64, dtype=torch.uint8), "prompt": ["a"], "grasps": grasps,
+             "grasp_mask": gmask}
+    _, logs = m.training_loss(batch)
+    assert logs["l_attention"] > 0
+    _, logs = LGD(make_config("tiny")).training_loss(batch)
+    assert "l_attention" not in logs  # off unless configured (the paper's loss)

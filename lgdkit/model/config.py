@@ -92,6 +92,12 @@ class LGDConfig:
     t = T the term is ‖ε‖² - M with no gradient; at the sampled t its weight β² = ᾱ/(1-ᾱ) reaches ~10⁴ for
     small t and swamps the diffusion loss. "late" keeps the paper's premise (x̃0 and x_t are a contrastive
     pair late in the forward process, β² ≤ 1) and gives x̃0 a usable gradient."""
+    lambda_attention: float = 0.0
+    """lgdkit's option beyond the paper: weight of an attention-supervision term, the cross-entropy between
+    the [CLS] cross-attention map (the guiding region) and the distribution of the ground-truth grasp centres
+    over the patch grid. The paper trains the map only through the losses above (0 = the paper); the labels
+    it needs are the grasps themselves, so it works on every dataset format. On in the cpu preset (the
+    embedded default model): docs/benchmarks.md measures it."""
     diffusion_repeats: int = 4
     """Noise draws (t, ε, GT grasp) per fused sample and step: fusion runs once, the cheap denoiser K times."""
 
@@ -121,7 +127,8 @@ PRESETS: dict[str, dict] = {
                  samples=4, dropout=0.0),
     # Sized for two CPU cores (about 0.4 s per batch of 64 x 4 diffusion draws): the frozen backbone's features
     # are cached, so the trained part is the fusion + denoiser; no extra image self-attention layers.
-    "cpu": dict(d_model=128, n_heads=4, image_layers=0, fusion_layers=2),
+    # lambda_attention: see its docstring; the ablation table has the run without it.
+    "cpu": dict(d_model=128, n_heads=4, image_layers=0, fusion_layers=2, lambda_attention=0.5),
     "paper": dict(vision="resnet50", vision_pretrained=False, vision_multi_scale=False, fusion_layers=6,
                   image_layers=0, d_model=256),
 }

@@ -201,9 +201,26 @@ class LGDHead(nn.Module):
         return f.squeeze(2).transpose(1, 2).reshape(B * R, fmap.shape[1])
 
     @torch.jit.unused
+    def attention_loss(self, attn: Tensor, grasps: Tensor, gmask: Tensor, size: float) -> Tensor:
+        """Cross-entropy H(p, attn) - H(p) (= KL(p || attn) >= 0) between the guiding region attn [B, N] and p,
+        the histogram of the ground-truth grasp centres (grasps [B, G, 5] in model-input pixels, gmask [B, G])
+        over the patch grid; samples without grasps do not count."""
+        g = self.grid
+        B = attn.shape[0]
+        ix = (grasps[..., 0] / size * g).floor().long().clamp(0, g - 1)
+        iy = (grasps[..., 1] / size * g).floor().long().clamp(0, g - 1)
+        p = torch.zeros(B, g * g, device=attn.device)
+        p.scatter_add_(1, iy * g + ix, gmask.float())
+        n = p.sum(1, keepdim=True)
+        valid = (n[:, 0] > 0).float()
+        p = p / n.clamp(min=1.0)
+        kl = (p * (p.clamp(min=1e-12).log() - attn.clamp(min=1e-6).log())).sum(1)
+        return (kl * valid).sum() / valid.sum().clamp(min=1.0)
+
+    @torch.jit.unused
     def training_loss(self, patches: Tensor, tokens: Tensor, mask: Tensor, grasps: Tensor, gmask: Tensor,
                       codec: GraspCodec, cfg: LGDConfig) -> Tuple[Tensor, dict]:
-        """L = L_diffusion (MSE on x0) + λ·L_contrastive; see ``LGD.training_loss`` for the batch."""
+        """L = L_diffusion (MSE on x0) + λ·L_contrastive [+ λ_att·L_attention]; see ``LGD.training_loss``."""
         attn, z_vl, x0_tilde, fmap = self.fuse(patches, tokens, mask)
 
         valid = gmask.any(dim=1)
@@ -237,6 +254,10 @@ class LGDHead(nn.Module):
             l_con = (contrastive_loss(est, x_c, self.diffusion.ab(t_c)) * w).sum() / denom
             loss = loss + cfg.lambda_contrastive * l_con
             logs["l_contrastive"] = float(l_con.detach())
+        if cfg.lambda_attention > 0:
+            l_att = self.attention_loss(attn, grasps, gmask, float(cfg.image_size))
+            loss = loss + cfg.lambda_attention * l_att
+            logs["l_attention"] = float(l_att.detach())
         with torch.no_grad():
             logs["x0_tilde_err"] = float((((est - x0) ** 2).mean(-1) * w).sum() / denom)
         logs["loss"] = float(loss.detach())
@@ -504,7 +525,8 @@ class LGD(nn.Module):
         ``patches`` [B, C, gh, gw] (cached features) or ``image`` uint8 [B, 3, S, S], and either
         ``text_tokens`` [B, L, Dt] + ``text_mask`` [B, L] or ``prompt`` list[str].
 
-        L = L_diffusion (MSE on x0) + λ·L_contrastive (the paper's hinge, at t = T or at the sampled t).
+        L = L_diffusion (MSE on x0) + λ·L_contrastive (the paper's hinge, at t = T or at the sampled t), plus
+        lgdkit's optional λ_att·L_attention (``HEAD.attention_loss``; 0 in the paper preset).
         ``diffusion_repeats`` draws of (GT grasp, t, ε) per sample share one fusion pass.
         """
         cfg = self.cfg

@@ -11,7 +11,7 @@ BATCH=${BATCH:-32}
 OUT=${OUT:-runs/table}
 mkdir -p "$OUT"
 common=(--data "$DATA" --preset cpu --max-steps "$STEPS" --batch-size "$BATCH" --lr 1e-3 --warmup-steps 100
-        --ckpt-every 500 --val-every 1000000 --threads 1 --set denoiser_local=${LOCAL:-false})
+        --ckpt-every 500 --val-every 1000000 --threads 1)
 run() {  # name, extra train args...; eval args come from EVAL_ARGS
   local name=$1; shift
   [ -f "$OUT/$name/checkpoint/config.json" ] || $L --quiet train "${common[@]}" --out "$OUT/$name" "$@"
@@ -19,6 +19,8 @@ run() {  # name, extra train args...; eval args come from EVAL_ARGS
   echo "$name: $(cat "$OUT/$name.json")"
 }
 run lgd
+run lgd_no_attention --set lambda_attention=0   # the paper's loss (lgdkit's attention supervision off)
+run lgd_paper_head --set lambda_attention=0 --set denoiser_local=false   # the paper's f and loss
 run lgd_no_contrastive --set lambda_contrastive=0
 run lgd_no_x0_tilde --set use_x0_tilde=false
 EVAL_ARGS=--empty-prompt run lgd_empty_prompt --empty-prompt

@@ -122,8 +122,12 @@ def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
     assert not np.array_equal(p1.grasps, p3.grasps)
 
 
-def test_scripted_core_matches_eager(tiny_model):
-    core = tiny_model.core
+@pytest.mark.parametrize("local", [False, True])
+def test_scripted_core_matches_eager(tiny_model, local):
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    core = LGD(make_config("tiny", denoiser_local=True)).eval().core if local else tiny_model.core
     scripted = torch.jit.script(core)
     img = torch.randint(0, 255, (50, 70, 3), dtype=torch.uint8)
     for ddpm, steps in [(False, 4), (True, 1000)]:

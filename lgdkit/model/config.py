@@ -69,8 +69,9 @@ class LGDConfig:
     """Condition the denoiser on the attention-derived estimate x̃0 (ablation: False)."""
     denoiser_local: bool = False
     """lgdkit's option beyond the paper's f: the denoiser also reads the image token features at the current
-    noisy grasp's centre (x_t / sqrt(ᾱ_t)). Off by default (the paper's f); at 600 steps it measured
-    0.230 vs 0.215 validation success, within noise (docs/benchmarks.md)."""
+    noisy grasp's centre (x_t / sqrt(ᾱ_t)): "look where you are". Off by default (the paper's f); on in the
+    cpu preset, where with attention supervision it measured 0.375 vs 0.326 test success at 1000 steps
+    (docs/benchmarks.md)."""
 
     # --- diffusion ---
     T: int = 1000
@@ -127,8 +128,9 @@ PRESETS: dict[str, dict] = {
                  samples=4, dropout=0.0),
     # Sized for two CPU cores (about 0.4 s per batch of 64 x 4 diffusion draws): the frozen backbone's features
     # are cached, so the trained part is the fusion + denoiser; no extra image self-attention layers.
-    # lambda_attention: see its docstring; the ablation table has the run without it.
-    "cpu": dict(d_model=128, n_heads=4, image_layers=0, fusion_layers=2, lambda_attention=0.5),
+    # lambda_attention, denoiser_local: lgdkit's additions (see their docstrings), measured in the ablation table.
+    "cpu": dict(d_model=128, n_heads=4, image_layers=0, fusion_layers=2, lambda_attention=0.5,
+                denoiser_local=True),
     "paper": dict(vision="resnet50", vision_pretrained=False, vision_multi_scale=False, fusion_layers=6,
                   image_layers=0, d_model=256),
 }

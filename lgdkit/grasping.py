@@ -62,6 +62,8 @@ PAD_THICKNESS_M = 0.010
 """Pad size across the closing axis and along it (robots/iiwa_2f85.urdf)."""
 JAW_COLLISION_MARGIN_M = 0.004
 """Seen points this far above a pad's tips inside its footprint mean the pad would land on them."""
+MIN_OBJECT_HEIGHT_M = 0.006
+"""A rectangle whose central depth is less than this above the table has nothing between the jaws."""
 CAMERA_SIZE_PX = 224
 
 
@@ -186,6 +188,15 @@ def jaws_collide(pose: GraspPose, cloud_base: np.ndarray, open_width_m: float, m
     half = open_width_m / 2
     in_pad = (np.abs(a) >= half) & (np.abs(a) <= half + PAD_THICKNESS_M) & (np.abs(b) <= PAD_WIDTH_M / 2)
     return int(np.count_nonzero(in_pad & (cloud_base[:, 2] > tip_z + JAW_COLLISION_MARGIN_M))) >= min_points
+
+
+def order_poses(poses: list, cloud_base: np.ndarray, table_z_m: float, open_width) -> list:
+    """Candidates in the order to try them: the detector's (best first), except that those with nothing
+    between the jaws (the depth in the rectangle's centre is within ``MIN_OBJECT_HEIGHT_M`` of the table
+    top ``table_z_m``) go last, and before them those whose jaws would come down on something
+    (``jaws_collide`` with ``open_width(pose)``)."""
+    return sorted(poses, key=lambda ps: (ps.top_z_m - table_z_m < MIN_OBJECT_HEIGHT_M,
+                                         jaws_collide(ps, cloud_base, open_width(ps))))
 
 
 def _open_width(prof, pose: GraspPose) -> float:
@@ -623,8 +634,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
                                               dist))
         except UnreachableError as err:
             last_err = err
-    # Candidates whose jaws would come down on something come last (stable: best first otherwise).
-    poses.sort(key=lambda ps: jaws_collide(ps, cloud, _open_width(prof, ps)))
+    poses = order_poses(poses, cloud, table_z_base, lambda ps: _open_width(prof, ps))
     for pose in poses:
         for T in (pose.T_base_tcp, flipped(pose.T_base_tcp)):
             pre, lift = T.copy(), T.copy()

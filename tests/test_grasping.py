@@ -205,6 +205,25 @@ def test_jaws_collide_with_what_the_camera_sees_beside_the_grasp():
     assert not jaws_collide(pose, np.concatenate([table, neighbour - [0.02, 0, 0]]), open_width_m=0.05)
 
 
+def test_candidates_over_bare_table_and_colliding_jaws_go_last():
+    from lgdkit.grasping import GraspPose, order_poses
+
+    table = np.stack([*np.meshgrid(np.linspace(0.5, 0.7, 81), np.linspace(-0.1, 0.1, 81)), np.zeros((81, 81))],
+                     axis=-1).reshape(-1, 3)
+
+    def pose(x, top_z):
+        T = np.eye(4)
+        T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        T[:3, 3] = [x, 0.0, max(top_z - 0.02, 0.01)]
+        return GraspPose(T, 0.03, np.array([x, 0, 0, 0, 0, 0]), top_z)
+
+    bare, ok1, ok2 = pose(0.55, 0.003), pose(0.6, 0.04), pose(0.62, 0.05)
+    post = table[(np.abs(table[:, 0] - 0.675) < 0.004) & (np.abs(table[:, 1]) < 0.01)] + [0, 0, 0.08]
+    collide = pose(0.65, 0.05)  # its right pad (x in [0.67, 0.68]) comes down on the post at x = 0.675
+    order = order_poses([bare, collide, ok1, ok2], np.concatenate([table, post]), 0.0, lambda p: 0.04)
+    assert [p.rect[0] for p in order] == [0.6, 0.62, 0.65, 0.55]
+
+
 def test_in_full_view_rejects_targets_cut_by_the_border():
     from lgdkit.grasping import in_full_view
 

@@ -8,6 +8,8 @@ train=(--data data/train --preset cpu --out runs/default --batch-size 64 --lr 1e
        --ckpt-every 250 --val-every 2000 --threads 1)
 $L data generate data/train --scenes 10000 --seed 0 --split base --workers 2
 $L data generate data/test --scenes 300 --seed 1000 --split all --workers 2
+# a 10,000-step cosine schedule (continues a stopped run), then 4,000 more steps on a 14,000-step schedule
 $L train "${train[@]}" --max-steps 10000 $([ -f runs/default/checkpoint/config.json ] && echo --resume)
+$L train "${train[@]}" --max-steps 14000 --resume
 $L eval --model runs/default --data data/test --json | tee runs/default_eval.json
 .venv/bin/python -m lgdkit.model.io runs/default lgdkit/assets/default 32   # fp16, default K = 32

@@ -94,9 +94,9 @@ class LGDConfig:
     small t and swamps the diffusion loss. "late" keeps the paper's premise (x̃0 and x_t are a contrastive
     pair late in the forward process, β² ≤ 1) and gives x̃0 a usable gradient."""
     lambda_attention: float = 0.0
-    """lgdkit's option beyond the paper: weight of an attention-supervision term, the cross-entropy between
-    the [CLS] cross-attention map (the guiding region) and the distribution of the ground-truth grasp centres
-    over the patch grid. The paper trains the map only through the losses above (0 = the paper); the labels
+    """lgdkit's option beyond the paper: weight of an attention-supervision term, KL(p ‖ attention) between
+    p, the distribution of the ground-truth grasp centres over the patch grid, and the [CLS] cross-attention
+    map (the guiding region). The paper trains the map only through the losses above (0 = the paper); the labels
     it needs are the grasps themselves, so it works on every dataset format. On in the cpu preset (the
     embedded default model): docs/benchmarks.md measures it."""
     diffusion_repeats: int = 4

@@ -526,7 +526,7 @@ class LGD(nn.Module):
         ``text_tokens`` [B, L, Dt] + ``text_mask`` [B, L] or ``prompt`` list[str].
 
         L = L_diffusion (MSE on x0) + λ·L_contrastive (the paper's hinge, at t = T or at the sampled t), plus
-        lgdkit's optional λ_att·L_attention (``HEAD.attention_loss``; 0 in the paper preset).
+        lgdkit's optional λ_att·L_attention (``LGDHead.attention_loss``; 0 in the paper preset).
         ``diffusion_repeats`` draws of (GT grasp, t, ε) per sample share one fusion pass.
         """
         cfg = self.cfg

@@ -57,6 +57,12 @@ class TrainOptions:
     ckpt_every: int = 500
     log_every: int = 50
     resume: bool = False
+    init: str | None = None
+    """Start from this model's config and weights (a checkpoint or run directory, or 'default');
+    ``model_overrides`` change its fields, ``preset`` is ignored."""
+    stage: str = "all"
+    """all: the model's losses | scorer: only the learned ranking (``score_head``), trained on the frozen
+    model's own samples (``LGD.score_loss``); needs ``init`` (or ``resume``)."""
     empty_prompt: bool = False
     """Ablation: train (and validate) with every prompt replaced by ""."""
     text_weights: str | None = None
@@ -130,7 +136,6 @@ def _save(run: Path, model, ema: dict, opt, step: int, epoch: int, opts: TrainOp
 def train(opts: TrainOptions) -> dict:
     from lgdkit.data.formats import open_dataset
     from lgdkit.evaluate import score_prepared
-    from lgdkit.model.config import make_config
     from lgdkit.model.lgd import LGD
     from lgdkit.prepare import prepare
 
@@ -160,9 +165,27 @@ def train(opts: TrainOptions) -> dict:
     else:
         if (ckpt / "config.json").exists():
             raise InputError(f"{run} already holds a checkpoint: pass --resume to continue it or choose another --out.")
-        cfg = make_config(opts.preset, **opts.model_overrides)
+        cfg = _initial_config(opts)
+    if opts.stage not in ("all", "scorer"):
+        raise InputError(f"unknown --stage '{opts.stage}': choose all or scorer.")
+    if opts.stage == "scorer" and not (cfg.score_head and cfg.head == "lgd"):
+        raise InputError("--stage scorer trains an LGD model's learned ranking: pass --init MODEL (or --resume a "
+                         "scorer run).")
     torch.manual_seed(opts.seed + rank)
     model = LGD(cfg, text_weights=opts.text_weights).to(device)
+    if state is None and opts.init:
+        from lgdkit.model.io import load_model
+
+        start = load_model(opts.init, text_weights=opts.text_weights)
+        missing = set(model.load_state_dict(start.state_dict(), strict=False).missing_keys)
+        fresh = {k for k in missing if not k.startswith("core.head.scorer.")}
+        if fresh:
+            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config (e.g. {min(fresh)}).")
+        del start
+    model.stage = opts.stage
+    if opts.stage == "scorer":  # everything frozen but the learned ranking
+        for n, p in model.named_parameters():
+            p.requires_grad_(n.startswith("core.head.scorer."))
 
     reader = open_dataset(opts.data, opts.format)
     if len(reader) == 0:
@@ -209,7 +232,7 @@ def train(opts: TrainOptions) -> dict:
     amp = device.type == "cuda"
     bar = progress(total=total, initial=step, desc="training", disable=not (opts.progress and rank == 0) or None)
     t_start, n_seen, last = time.perf_counter(), 0, {}
-    model.train()
+    _train_mode(model)
     while step < total:
         perm = np.random.default_rng(opts.seed * 1000 + epoch).permutation(len(prep))
         shard = perm[rank::world]
@@ -221,6 +244,8 @@ def train(opts: TrainOptions) -> dict:
             if len(idx) == 0:
                 break
             batch = prep.batch(idx)
+            if opts.stage == "scorer":  # the sampler's noise differs per step; labels use every GT grasp
+                batch.update(seed=opts.seed * 1_000_003 + step, gt_all=[prep.gt_all[i] for i in idx])
             for g in opt.param_groups:
                 g["lr"] = lr_at(step, total, opts)
             with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=amp):
@@ -251,7 +276,7 @@ def train(opts: TrainOptions) -> dict:
                 log.info("step %d: val success %.3f (seen %.3f, unseen %s)", step, val["success"], val["seen"],
                          val["unseen"])
                 summary["last_val"] = val
-                model.train()
+                _train_mode(model)
             if rank == 0 and (step % opts.ckpt_every == 0 or step == total):
                 summary.update(step=step, train_s=round(time.perf_counter() - t_start, 1))
                 _save(run, model, ema, opt, step, epoch, opts, summary)
@@ -273,6 +298,35 @@ def train(opts: TrainOptions) -> dict:
         dist.barrier()
         dist.destroy_process_group()
     return summary
+
+
+def _initial_config(opts: TrainOptions):
+    """A new run's config: ``preset`` + overrides, or ``init``'s config + overrides (``score_head`` on for the
+    scorer stage)."""
+    from lgdkit.model.config import make_config
+
+    if not opts.init:
+        return make_config(opts.preset, **opts.model_overrides)
+    from lgdkit.model.config import LGDConfig
+    from lgdkit.model.io import read_config, resolve_model_dir
+
+    cfg, _ = read_config(resolve_model_dir(opts.init))
+    d = cfg.to_dict()
+    unknown = sorted(set(opts.model_overrides) - set(d))
+    if unknown:
+        raise InputError(f"--set: LGDConfig has no field '{unknown[0]}'.")
+    d.update({k: v for k, v in opts.model_overrides.items() if v is not None})
+    if opts.stage == "scorer":
+        d["score_head"] = True
+    return LGDConfig.from_dict(d)
+
+
+def _train_mode(model) -> None:
+    """Train mode for what is trained: in the scorer stage the frozen model samples in eval mode (no dropout)."""
+    if model.stage == "scorer":
+        model.eval()
+    else:
+        model.train()
 
 
 def _validate(model, ema: dict, names: list, val_prep, val_reader, score_prepared) -> dict:

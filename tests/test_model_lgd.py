@@ -122,12 +122,12 @@ def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
     assert not np.array_equal(p1.grasps, p3.grasps)
 
 
-@pytest.mark.parametrize("local", [False, True])
-def test_scripted_core_matches_eager(tiny_model, local):
+@pytest.mark.parametrize("variant", [{}, {"denoiser_local": True}, {"score_head": True}])
+def test_scripted_core_matches_eager(tiny_model, variant):
     from lgdkit.model.lgd import LGD
 
     torch.manual_seed(0)
-    core = LGD(make_config("tiny", denoiser_local=True)).eval().core if local else tiny_model.core
+    core = LGD(make_config("tiny", **variant)).eval().core if variant else tiny_model.core
     scripted = torch.jit.script(core)
     img = torch.randint(0, 255, (50, 70, 3), dtype=torch.uint8)
     for ddpm, steps in [(False, 4), (True, 1000)]:
@@ -235,3 +235,53 @@ def test_attention_loss_is_the_kl_to_the_grasp_centre_histogram():
     assert logs["l_attention"] > 0
     _, logs = LGD(make_config("tiny")).training_loss(batch)
     assert "l_attention" not in logs  # off unless configured (the paper's loss)
+
+
+def test_score_loss_labels_each_sample_with_the_success_test():
+    from lgdkit.geometry import success_any
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    m = LGD(make_config("tiny", score_head=True, samples=6)).eval()
+    m.stage = "scorer"
+    batch = {"image": torch.randint(0, 255, (2, 3, 64, 64), dtype=torch.uint8), "prompt": ["a", "b"],
+             "grasps": torch.zeros(2, 1, 5), "grasp_mask": torch.zeros(2, 1, dtype=torch.bool), "seed": 7}
+    patches, tokens, mask = m._inputs(batch)
+    head = m.core.head
+    _, attn, z_vl, fmap = head.denoise(patches, tokens, mask, 7, m.cfg.steps, 6, False)
+    x0 = torch.rand(2, 6, 6) * 1.2 - 0.6  # the sampler's draws, made well-formed rectangles
+    head.denoise = lambda *args: (x0, attn, z_vl, fmap)
+    g = m.core.codec.decode(x0).numpy()
+    # query 0's ground truth is its own samples 0 and 3 (those two succeed, maybe others near them);
+    # query 1's is a rectangle far outside the image (none succeeds)
+    batch["gt_all"] = [g[0, [0, 3]], np.array([[500.0, 500, 10, 5, 0]])]
+    expected = success_any(g[0], g[0, [0, 3]])
+    assert expected[0] and expected[3]
+    loss, logs = m(batch)  # forward() dispatches on the stage
+    assert logs["positive_rate"] == pytest.approx(expected.sum() / 12)
+    assert logs["any_of_k"] == pytest.approx(0.5)
+    loss.backward()
+    assert all(p.grad is not None for p in m.core.head.scorer.parameters())
+    assert all(p.grad is None for p in m.core.head.denoiser.parameters())  # the sampler ran without grad
+
+
+def test_learned_ranking_orders_by_the_scorer():
+    from lgdkit.model.lgd import LGD
+
+    class Rightmost(torch.nn.Module):  # a scorer that only likes grasps far to the right
+        def forward(self, x0, z_vl, fmap, a, density):
+            return 10 * x0[..., 0]
+
+    m = LGD(make_config("tiny", score_head=True)).eval()
+    head = m.core.head
+    head.scorer = Rightmost()
+    x0 = torch.zeros(1, 5, 6)
+    x0[0, :, 0] = torch.tensor([-0.5, 0.8, 0.0, 0.3, -0.9])
+    x0[0, :, 1] = -0.75  # the top row of patches
+    attn = torch.zeros(1, head.grid ** 2)
+    attn[0, 0] = 1.0  # the heuristic would prefer the top-left sample
+    s = head.rank(x0, attn, torch.zeros(1, m.cfg.d_vl), torch.zeros(1, m.cfg.d_model, head.grid, head.grid))
+    assert torch.allclose(s, torch.sigmoid(10 * x0[..., 0]))
+    assert torch.argsort(s[0], descending=True).tolist() == [1, 3, 2, 0, 4]
+    plain = LGD(make_config("tiny")).eval().core.head
+    assert plain.rank(x0, attn, torch.zeros(1, 1), torch.zeros(1, 1, 1, 1)).argmax().item() == 4

@@ -97,3 +97,25 @@ def test_stop_after_then_resume_keeps_the_schedule(blocks, tmp_path):
     got = load_file(str(tmp_path / "boxed/checkpoint/model.safetensors"))
     for k in ref:
         torch.testing.assert_close(got[k], ref[k], atol=1e-5, rtol=1e-4)
+
+
+def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
+    train(_opts(blocks, tmp_path / "base", max_steps=30))
+    base = load_file(str(tmp_path / "base/checkpoint/model.safetensors"))
+    with pytest.raises(InputError):  # the scorer stage needs a model to score
+        train(_opts(blocks, tmp_path / "x", max_steps=2, stage="scorer"))
+    with pytest.raises(InputError):
+        train(_opts(blocks, tmp_path / "y", max_steps=2, init=str(tmp_path / "base"), model_overrides={"nope": 1}))
+    summary = train(_opts(blocks, tmp_path / "sc", max_steps=20, init=str(tmp_path / "base"), stage="scorer",
+                          val_data=blocks, val_every=20, ckpt_every=10))
+    assert summary["step"] == 20 and "last_val" in summary
+    sc = load_file(str(tmp_path / "sc/checkpoint/model.safetensors"))
+    assert set(sc) - set(base) and all(k.startswith("core.head.scorer.") for k in set(sc) - set(base))
+    for k, v in base.items():  # the model itself is untouched
+        assert torch.equal(sc[k], v), k
+    cfg = json.loads((tmp_path / "sc/checkpoint/config.json").read_text())["config"]
+    assert cfg["score_head"] is True
+    logs = [json.loads(x) for x in (tmp_path / "sc/metrics.jsonl").read_text().splitlines()]
+    assert {"l_score", "top1_learned", "top1_heuristic", "any_of_k"} <= set(logs[-2])
+    res = evaluate(str(tmp_path / "sc"), blocks, show_progress=False)
+    assert 0.0 <= res["success"] <= 1.0

@@ -29,6 +29,12 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--val-every", type=int, default=1000)
     p.add_argument("--ckpt-every", type=int, default=500)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--init", default=None, metavar="MODEL",
+                   help="start from this model's config and weights (checkpoint/run directory or 'default'); "
+                        "--set changes its fields")
+    p.add_argument("--stage", default="all", choices=["all", "scorer"],
+                   help="all: the model's losses; scorer: only the learned ranking (score_head) on the frozen "
+                        "--init model's own samples")
     p.add_argument("--empty-prompt", action="store_true", help="ablation: replace every prompt by ''")
     p.add_argument("--text-weights", default=None)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
@@ -60,7 +66,8 @@ def run(args) -> int:
                         stop_after=args.stop_after,
                         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                         warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, val_every=args.val_every,
-                        ckpt_every=args.ckpt_every, resume=args.resume, empty_prompt=args.empty_prompt,
+                        ckpt_every=args.ckpt_every, resume=args.resume, init=args.init, stage=args.stage,
+                        empty_prompt=args.empty_prompt,
                         text_weights=args.text_weights, device=args.device, threads=args.threads,
                         progress=not args.quiet)
     summary = train(opts)

@@ -83,6 +83,12 @@ class LGDConfig:
     """Default grasp samples K per query."""
     score_sigma: float = 0.15
     """Kernel width (grasp-vector units) of the agreement term of the ranking score."""
+    score_head: bool = False
+    """lgdkit's option beyond the paper: rank the K samples by a learned P(success) (``lgd.Scorer``) instead
+    of the heuristic (attention at the centre x agreement). Trained after the model, on its own samples:
+    ``lgdkit train --init MODEL --stage scorer`` (docs/benchmarks.md measures it)."""
+    score_hidden: int = 256
+    """Width of the learned scorer."""
 
     # --- loss ---
     lambda_contrastive: float = 1.0
@@ -141,6 +147,12 @@ def make_config(preset: str = "cpu", **overrides) -> LGDConfig:
         from lgdkit.errors import InputError
 
         raise InputError(f"unknown preset '{preset}': choose one of {', '.join(PRESETS)}.")
+    names = {f.name for f in dataclasses.fields(LGDConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        from lgdkit.errors import InputError
+
+        raise InputError(f"LGDConfig has no field '{unknown[0]}' (--set FIELD=VALUE).")
     kw = dict(PRESETS[preset])
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return LGDConfig(preset=preset, **kw)

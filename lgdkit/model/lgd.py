@@ -133,6 +133,48 @@ class Denoiser(nn.Module):
         return self.out(h)
 
 
+class Scorer(nn.Module):
+    """lgdkit's learned ranking (``score_head``): the logit of P(success | sample, query) for each of the K
+    denoised samples. It reads the sample (x0, jaw tips), the query's joint vector z_vl*, the image tokens at
+    the centre and at both jaw tips (what lies under and beside the fingers), their product with the query
+    (does this match the prompt?), and the heuristic's two factors (attention at the centre, agreement among
+    the samples), so it can only add to them. Trained on the frozen model's own sampler outputs
+    (``LGD.score_loss``, ``lgdkit train --stage scorer``)."""
+
+    def __init__(self, cfg: LGDConfig):
+        super().__init__()
+        d, h = cfg.d_model, cfg.score_hidden
+        self.size_max_frac = cfg.size_max_frac
+        self.q = nn.Linear(cfg.d_vl, h)
+        self.loc = nn.Linear(3 * d, h)
+        self.g = mlp(GRASP_DIM + 4, h, h)
+        self.out = nn.Sequential(nn.LayerNorm(4 * h), nn.Linear(4 * h, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU(),
+                                 nn.Linear(h, 1))
+
+    def forward(self, x0: Tensor, z_vl: Tensor, fmap: Tensor, a: Tensor, density: Tensor) -> Tensor:
+        """x0 [B, K, 6], z_vl [B, ℓ], fmap [B, d, g, g], a and density [B, K] -> logits [B, K]."""
+        B, K = x0.shape[0], x0.shape[1]
+        theta = 0.5 * torch.atan2(x0[..., 5], x0[..., 4])
+        half = (x0[..., 2] + 1) / 2 * self.size_max_frac  # half the opening, in [-1, 1] image units
+        u = torch.stack([torch.cos(theta), -torch.sin(theta)], -1) * half.unsqueeze(-1)  # opening axis
+        ctr = x0[..., :2]
+        pts = torch.cat([ctr, ctr - u, ctr + u], dim=1).clamp(-1.0, 1.0).unsqueeze(1)  # [B, 1, 3K, 2]
+        f = F.grid_sample(fmap, pts, mode="bilinear", align_corners=False).squeeze(2)  # [B, d, 3K]
+        f = f.reshape(B, fmap.shape[1], 3, K).permute(0, 3, 2, 1).reshape(B, K, 3 * fmap.shape[1])
+        q = self.q(z_vl).unsqueeze(1).expand(B, K, self.q.out_features)
+        loc = self.loc(f)
+        stats = torch.stack([a, torch.log(a.clamp(min=1e-4)), density, torch.log(density.clamp(min=1e-4))], -1)
+        g = self.g(torch.cat([x0, stats], dim=-1))
+        return self.out(torch.cat([q * loc, q, loc, g], dim=-1)).squeeze(-1)
+
+
+class NoScorer(nn.Module):
+    """Stands in for ``Scorer`` when ``score_head`` is off (keeps the scripted graph one shape)."""
+
+    def forward(self, x0: Tensor, z_vl: Tensor, fmap: Tensor, a: Tensor, density: Tensor) -> Tensor:
+        return torch.zeros_like(a)
+
+
 class LGDHead(nn.Module):
     """Fusion + x̃0 + denoiser: everything trained on top of the (possibly frozen) encoders."""
 
@@ -162,6 +204,8 @@ class LGDHead(nn.Module):
         self.diffusion = GaussianDiffusion(cfg.T)
         self.T = cfg.T
         self.score_sigma = cfg.score_sigma
+        self.use_scorer = cfg.score_head
+        self.scorer = Scorer(cfg) if cfg.score_head else NoScorer()
 
     def fuse(self, patches: Tensor, text_tokens: Tensor,
              text_mask: Tensor) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -267,6 +311,12 @@ class LGDHead(nn.Module):
                ddpm: bool) -> Tuple[Tensor, Tensor, Tensor]:
         """-> grasp vectors [B, K, 6], scores [B, K], attention [B, N]. Features are computed once per query;
         the K samples of all B queries run through the denoiser together at every step."""
+        x0, attn, z_vl, fmap = self.denoise(patches, tokens, mask, seed, steps, samples, ddpm)
+        return x0, self.rank(x0, attn, z_vl, fmap), attn
+
+    def denoise(self, patches: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
+                ddpm: bool) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The sampler: -> grasp vectors [B, K, 6], attention [B, N], z_vl* [B, ℓ], image tokens [B, d, g, g]."""
         attn, z_vl, x0_tilde, fmap = self.fuse(patches, tokens, mask)
         B = patches.shape[0]
         K = samples
@@ -292,15 +342,21 @@ class LGDHead(nn.Module):
             else:
                 t_prev = ts[i + 1] if i + 1 < len(ts) else 0
                 x = self.diffusion.ddim_step(x, x0_hat, t, t_prev)
-        x0 = x0_hat.reshape(B, K, D)
-        return x0, self.rank(x0, attn), attn
+        return x0_hat.reshape(B, K, D), attn, z_vl, fmap
 
-    def rank(self, x0: Tensor, attn: Tensor) -> Tensor:
-        """Score [B, K] = (attention at the grasp centre / max attention) x (agreement among the K samples).
-
-        The first factor says the grasp lies in the region the prompt picked out; the second is a kernel
-        density over the K samples (the diffusion model's mode), so isolated outlier samples rank low.
+    def rank(self, x0: Tensor, attn: Tensor, z_vl: Tensor, fmap: Tensor) -> Tensor:
+        """Score [B, K] in [0, 1]. Heuristic (default): (attention at the grasp centre / max attention) x
+        (agreement among the K samples). The first factor says the grasp lies in the region the prompt picked
+        out; the second is a kernel density over the K samples (the diffusion model's mode), so isolated
+        outlier samples rank low. With ``score_head``: the learned P(success) of ``Scorer``, which reads both.
         """
+        a, density = self.rank_factors(x0, attn)
+        if self.use_scorer:
+            return torch.sigmoid(self.scorer(x0, z_vl, fmap, a, density))
+        return a * density
+
+    def rank_factors(self, x0: Tensor, attn: Tensor) -> Tuple[Tensor, Tensor]:
+        """(attention at each sample's centre / max attention, kernel density among the K samples), [B, K]."""
         B, K = x0.shape[0], x0.shape[1]
         g = self.grid
         amap = attn.reshape(B, 1, g, g)
@@ -309,7 +365,7 @@ class LGDHead(nn.Module):
         a = F.grid_sample(amap, grid, mode="bilinear", align_corners=False).reshape(B, K)
         d2 = torch.cdist(x0, x0).pow(2)
         density = torch.exp(-d2 / (2 * self.score_sigma ** 2)).mean(-1)
-        return a.clamp(min=0.0) * density
+        return a.clamp(min=0.0), density
 
 
 @dataclass
@@ -469,6 +525,7 @@ class LGD(nn.Module):
         vision, tok, enc, text_dim = build_encoders(cfg, text_weights)
         self.core = LGDCore(cfg, vision, tok, enc, text_dim)
         self._prompt_cache: dict = {}
+        self.stage = "all"  # what forward() trains: all (the model's losses) | scorer (``score_loss``)
 
     # -- which parameters are trained / saved --
     def frozen_prefixes(self) -> List[str]:
@@ -516,8 +573,55 @@ class LGD(nn.Module):
         return self.core.encode_image(images)
 
     def forward(self, batch: dict) -> Tuple[Tensor, dict]:
-        """= ``training_loss`` (so that DistributedDataParallel can wrap the model)."""
+        """= ``training_loss``, or ``score_loss`` when ``self.stage == "scorer"`` (so that
+        DistributedDataParallel can wrap the model)."""
+        if self.stage == "scorer":
+            return self.score_loss(batch)
         return self.training_loss(batch)
+
+    def _inputs(self, batch: dict) -> Tuple[Tensor, Tensor, Tensor]:
+        dev = self.device
+        patches = batch["patches"].to(dev).float() if "patches" in batch else self.image_features(
+            batch["image"].to(dev))
+        if "text_tokens" in batch:
+            tokens, mask = batch["text_tokens"].to(dev).float(), batch["text_mask"].to(dev)
+        else:
+            tokens, mask = self.encode_prompts(list(batch["prompt"]))
+        return patches, tokens, mask
+
+    def score_loss(self, batch: dict) -> Tuple[Tensor, dict]:
+        """The learned ranking's loss: the frozen model draws K = ``cfg.samples`` grasps per query with its own
+        sampler (DDIM, ``cfg.steps``; noise seed ``batch["seed"]``), each is labelled with the paper's success
+        test against the query's ground truth (``batch["gt_all"]``: every GT grasp per sample, model-input
+        pixels; else ``grasps``/``grasp_mask``), and ``Scorer`` learns P(success) by binary cross-entropy.
+        Logs the top-1 success the learned and the heuristic ranking would give on these draws."""
+        from lgdkit.geometry import success_any
+
+        cfg, head = self.cfg, self.core.head
+        patches, tokens, mask = self._inputs(batch)
+        with torch.no_grad():
+            x0, attn, z_vl, fmap = head.denoise(patches, tokens, mask, int(batch.get("seed", 0)), cfg.steps,
+                                                cfg.samples, False)
+            a, density = head.rank_factors(x0, attn)
+            g = self.core.codec.decode(x0).cpu().numpy()
+        if "gt_all" in batch:
+            gts = list(batch["gt_all"])
+        else:
+            gm = batch["grasp_mask"].bool()
+            gts = [batch["grasps"][i][gm[i]].numpy() for i in range(len(gm))]
+        labels = np.zeros(g.shape[:2], dtype=np.float32)
+        for i, gt in enumerate(gts):
+            if len(gt):
+                labels[i] = success_any(g[i], gt)
+        y = torch.from_numpy(labels).to(x0.device)
+        logits = head.scorer(x0, z_vl, fmap, a, density)
+        loss = F.binary_cross_entropy_with_logits(logits, y)
+        rows = torch.arange(len(y), device=y.device)
+        logs = {"loss": float(loss.detach()), "l_score": float(loss.detach()), "positive_rate": float(y.mean()),
+                "top1_learned": float(y[rows, logits.argmax(1)].mean()),
+                "top1_heuristic": float(y[rows, (a * density).argmax(1)].mean()),
+                "any_of_k": float(y.max(1)[0].mean())}
+        return loss, logs
 
     # -- the training contract --
     def training_loss(self, batch: dict) -> Tuple[Tensor, dict]:
@@ -531,12 +635,7 @@ class LGD(nn.Module):
         """
         cfg = self.cfg
         dev = self.device
-        patches = batch["patches"].to(dev).float() if "patches" in batch else self.image_features(
-            batch["image"].to(dev))
-        if "text_tokens" in batch:
-            tokens, mask = batch["text_tokens"].to(dev).float(), batch["text_mask"].to(dev)
-        else:
-            tokens, mask = self.encode_prompts(list(batch["prompt"]))
+        patches, tokens, mask = self._inputs(batch)
         gmask = batch["grasp_mask"].to(dev).bool()
         grasps = batch["grasps"].to(dev).float()
         return self.core.head.training_loss(patches, tokens, mask, grasps, gmask, self.core.codec, cfg)

@@ -2,8 +2,9 @@
 prompts and ground-truth grasps in model-input pixels. Training and evaluation share this path.
 
 With a frozen backbone the features of every unique image are computed once and cached on disk next to the
-dataset (``<data>/.lgdkit_cache/``, written atomically), so ablations and baselines on the same data reuse them;
-unique prompts are encoded once (MiniLM is frozen).
+dataset (``<data>/.lgdkit_cache/``, written atomically), so ablations and baselines on the same data reuse them.
+Each cache lists its images (path and size) beside it: a subset of a cached set (a validation split) reads the
+cache's rows, and a grown dataset encodes only its new images. Unique prompts are encoded once (MiniLM is frozen).
 """
 
 from __future__ import annotations
@@ -58,15 +59,38 @@ class Prepared:
         return out
 
 
-def _cache_key(model, image_paths: list) -> str:
+def _encoder_settings(model) -> list:
     cfg = model.cfg
+    return [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
+
+
+def _cache_key(model, image_paths: list) -> str:
     h = hashlib.sha1()
-    h.update(json.dumps([cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale,
-                         cfg.image_size]).encode())
+    h.update(json.dumps(_encoder_settings(model)).encode())
     for p in image_paths:
         h.update(str(p).encode())
         h.update(str(os.path.getsize(p)).encode())
     return h.hexdigest()[:16]
+
+
+def _known_rows(root: Path, model) -> dict:
+    """(image path, file size) -> (cache file, row) over the feature caches in ``root`` written with this
+    model's encoder settings (each cache's ``.paths.json`` lists its images); the newest cache wins."""
+    out: dict = {}
+    settings = _encoder_settings(model)
+    sides = sorted(root.glob(f"features_{model.cfg.vision}_{model.cfg.image_size}_*.paths.json"),
+                   key=lambda f: f.stat().st_mtime, reverse=True)
+    for side in sides:
+        npy = side.with_name(side.name[: -len(".paths.json")] + ".npy")
+        try:
+            meta = json.loads(side.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if meta.get("encoder") != settings or not npy.exists() or not npy.with_suffix(".letterbox.npy").exists():
+            continue
+        for row, (path, size) in enumerate(meta.get("images", [])):
+            out.setdefault((path, size), (npy, row))
+    return out
 
 
 def _load_letterboxed(model, path) -> tuple[torch.Tensor, tuple]:
@@ -95,6 +119,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
     S = model.cfg.image_size
     lb = np.zeros((len(image_paths), 3), dtype=np.float64)
     cache_file = None
+    reuse: dict = {}  # image -> (earlier cache file, row) whose features are copied instead of recomputed
     if frozen:
         root = Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache"
         key = _cache_key(model, image_paths)
@@ -104,27 +129,56 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             features = np.load(cache_file, mmap_mode="r")
             lb = np.load(lb_file)
             log.info("using cached image features %s", cache_file)
+        elif image_paths:
+            known = _known_rows(root, model)
+            where = [known.get((str(p), os.path.getsize(p))) for p in image_paths]
+            files = {w[0] for w in where if w is not None}
+            if len(files) == 1 and all(w is not None for w in where):  # a subset of one cache: read its rows
+                src = files.pop()
+                features = np.load(src, mmap_mode="r")
+                lb = np.load(src.with_suffix(".letterbox.npy"))
+                image_index = np.array([w[1] for w in where], dtype=np.int64)[image_index]
+                log.info("using rows of cached image features %s", src)
+            else:
+                reuse = {i: w for i, w in enumerate(where) if w is not None}
     if features is None:
         feats = None
+
+        def out_rows(shape):
+            nonlocal feats
+            if feats is None:
+                root.mkdir(parents=True, exist_ok=True)
+                tmp = cache_file.with_name(cache_file.name + ".tmp.npy")
+                feats = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(len(image_paths),) + shape)
+            return feats
+
+        for src in sorted({w[0] for w in reuse.values()}):
+            dst = np.array([i for i, w in reuse.items() if w[0] == src])
+            rows = np.array([reuse[i][1] for i in dst])
+            order = np.argsort(rows)  # read the memmap in file order, a chunk at a time
+            dst, rows_sorted = dst[order], rows[order]
+            src_feats = np.load(src, mmap_mode="r")
+            out = out_rows(src_feats.shape[1:])
+            for c in range(0, len(dst), 1024):
+                out[dst[c:c + 1024]] = src_feats[rows_sorted[c:c + 1024]]
+            lb[dst] = np.load(src.with_suffix(".letterbox.npy"))[rows_sorted]
+        if reuse:
+            log.info("reusing cached features of %d of %d images", len(reuse), len(image_paths))
+        todo = [i for i in range(len(image_paths)) if i not in reuse]
         imgs = [] if not frozen else None
-        it = range(0, len(image_paths), batch_size)
+        it = range(0, len(todo), batch_size)
         for start in progress(it, desc="encoding images", disable=not show_progress or None):
-            chunk = image_paths[start:start + batch_size]
+            chunk = todo[start:start + batch_size]
             batch = []
-            for j, p in enumerate(chunk):
-                t, params = _load_letterboxed(model, p)
+            for j in chunk:
+                t, params = _load_letterboxed(model, image_paths[j])
                 batch.append(t)
-                lb[start + j] = params
+                lb[j] = params
             x = torch.stack(batch)
             if frozen:
                 with torch.no_grad():
                     f = model.core.encode_image(x.to(model.device)).cpu().numpy().astype(np.float16)
-                if feats is None:
-                    root.mkdir(parents=True, exist_ok=True)
-                    tmp = cache_file.with_name(cache_file.name + ".tmp.npy")
-                    feats = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16,
-                                                      shape=(len(image_paths),) + f.shape[1:])
-                feats[start:start + len(chunk)] = f
+                out_rows(f.shape[1:])[chunk] = f
             else:
                 imgs.append(x)
         if frozen:
@@ -132,6 +186,11 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             del feats
             np.save(cache_file.with_suffix(".letterbox.npy"), lb)
             os.replace(cache_file.with_name(cache_file.name + ".tmp.npy"), cache_file)
+            side = cache_file.with_suffix(".paths.json")
+            tmp = side.with_name(side.name + ".tmp")
+            tmp.write_text(json.dumps({"encoder": _encoder_settings(model),
+                                       "images": [[str(p), os.path.getsize(p)] for p in image_paths]}))
+            os.replace(tmp, side)
             features = np.load(cache_file, mmap_mode="r")
         else:
             images = torch.cat(imgs) if imgs else torch.zeros(0, 3, S, S, dtype=torch.uint8)

@@ -1,0 +1,67 @@
+"""Feature caching: computed once per image, reused by subsets and by a grown dataset."""
+
+import numpy as np
+import pytest
+import torch
+from blocks_dataset import make_blocks_dataset
+
+from lgdkit.data.formats import open_dataset
+from lgdkit.model.config import make_config
+from lgdkit.model.lgd import LGD
+from lgdkit.prepare import prepare
+from lgdkit.train import Subset
+
+
+@pytest.fixture(scope="module")
+def counted_model():
+    torch.manual_seed(0)
+    model = LGD(make_config("tiny")).eval()
+    model.encoded = 0
+    encode = model.core.encode_image
+
+    def counting(images):
+        model.encoded += images.shape[0]
+        return encode(images)
+
+    model.core.encode_image = counting
+    return model
+
+
+def _features(prep, i):
+    return np.asarray(prep.features[prep.image_index[i]])
+
+
+def test_subsets_and_a_grown_set_reuse_cached_features(tmp_path, counted_model):
+    m = counted_model
+    reader = open_dataset(make_blocks_dataset(tmp_path / "data", scenes=6))
+    cache = tmp_path / "cache"
+    n = len(reader)
+    first = Subset(reader, range(n // 2))
+    m.encoded = 0
+    a = prepare(first, m, cache_dir=cache, show_progress=False)
+    n_first = m.encoded
+    assert n_first == len(set(str(reader[i].image) for i in range(n // 2)))
+    assert len(list(cache.glob("*.paths.json"))) == 1
+
+    m.encoded = 0
+    full = prepare(reader, m, cache_dir=cache, show_progress=False)  # the "grown" set: only new images encoded
+    n_images = len(set(str(reader[i].image) for i in range(n)))
+    assert m.encoded == n_images - n_first
+    fresh = prepare(reader, m, cache_dir=tmp_path / "fresh", show_progress=False)
+    for i in range(n):
+        np.testing.assert_array_equal(_features(full, i), _features(fresh, i))
+        np.testing.assert_allclose(full.letterbox[full.image_index[i]], fresh.letterbox[fresh.image_index[i]])
+        np.testing.assert_array_equal(full.gt_all[i], fresh.gt_all[i])
+    for i in range(n // 2):
+        np.testing.assert_array_equal(_features(a, i), _features(full, i))
+
+    m.encoded = 0
+    files = sorted(cache.glob("*.npy"))
+    part = Subset(reader, range(n // 3, n))  # inside the full cache: read its rows, write nothing
+    p = prepare(part, m, cache_dir=cache, show_progress=False)
+    assert m.encoded == 0 and sorted(cache.glob("*.npy")) == files
+    for i in range(len(part)):
+        np.testing.assert_array_equal(_features(p, i), _features(full, n // 3 + i))
+        np.testing.assert_array_equal(p.gt_all[i], full.gt_all[n // 3 + i])
+    b = p.batch(np.arange(len(part)))
+    assert b["patches"].shape[0] == len(part)

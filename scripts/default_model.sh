@@ -11,5 +11,16 @@ $L data generate data/test --scenes 300 --seed 1000 --split all --workers 2
 # a 10,000-step cosine schedule (continues a stopped run), then 4,000 more steps on a 14,000-step schedule
 $L train "${train[@]}" --max-steps 10000 $([ -f runs/default/checkpoint/config.json ] && echo --resume)
 $L train "${train[@]}" --max-steps 14000 --resume
-$L eval --model runs/default --data data/test --json | tee runs/default_eval.json
-.venv/bin/python -m lgdkit.model.io runs/default lgdkit/assets/default 32   # fp16, default K = 32
+# twice the scenes (the same seed: scenes 10,000-19,999 are added, only their images are encoded), then
+# 8,000 steps from the 14,000-step model on all 20,000, selected on a separate validation set
+$L data generate data/train --scenes 20000 --seed 0 --split base --workers 2
+$L data generate data/val --scenes 200 --seed 2000 --split all --workers 2
+$L train --data data/train --init runs/default --out runs/default_20k --batch-size 64 --lr 5e-4 --warmup-steps 200 \
+    --max-steps 8000 --ckpt-every 250 --val-data data/val --val-every 2000 --threads 2 \
+    $([ -f runs/default_20k/checkpoint/config.json ] && echo --resume)
+# the learned ranking, on that model's own samples (everything else frozen)
+$L train --data data/train --init runs/default_20k --stage scorer --set samples=32 --out runs/default_scorer \
+    --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/val --val-every 200 --ckpt-every 200 --threads 2 \
+    $([ -f runs/default_scorer/checkpoint/config.json ] && echo --resume)
+$L eval --model runs/default_scorer --data data/test --json | tee runs/default_eval.json
+.venv/bin/python -m lgdkit.model.io runs/default_scorer lgdkit/assets/default 32   # fp16, default K = 32

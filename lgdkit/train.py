@@ -168,6 +168,10 @@ def train(opts: TrainOptions) -> dict:
         cfg = _initial_config(opts)
     if opts.stage not in ("all", "scorer"):
         raise InputError(f"unknown --stage '{opts.stage}': choose all or scorer.")
+    if state is not None:
+        was = json.loads(state.get("options", "{}")).get("stage", "all")
+        if was != opts.stage:
+            raise InputError(f"--resume: {run} is a --stage {was} run; pass --stage {was} to continue it.")
     if opts.stage == "scorer" and not (cfg.score_head and cfg.head == "lgd"):
         raise InputError("--stage scorer trains an LGD model's learned ranking: pass --init MODEL (or --resume a "
                          "scorer run).")

@@ -109,6 +109,8 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
     summary = train(_opts(blocks, tmp_path / "sc", max_steps=20, init=str(tmp_path / "base"), stage="scorer",
                           val_data=blocks, val_every=20, ckpt_every=10))
     assert summary["step"] == 20 and "last_val" in summary
+    with pytest.raises(InputError):  # resuming a scorer run as a full-training run
+        train(_opts(blocks, tmp_path / "sc", max_steps=30, resume=True))
     sc = load_file(str(tmp_path / "sc/checkpoint/model.safetensors"))
     assert set(sc) - set(base) and all(k.startswith("core.head.scorer.") for k in set(sc) - set(base))
     for k, v in base.items():  # the model itself is untouched

@@ -18,9 +18,14 @@ $L data generate data/val --scenes 200 --seed 2000 --split all --workers 2
 $L train --data data/train --init runs/default --out runs/default_20k --batch-size 64 --lr 5e-4 --warmup-steps 200 \
     --max-steps 8000 --ckpt-every 250 --val-data data/val --val-every 2000 --threads 2 \
     $([ -f runs/default_20k/checkpoint/config.json ] && echo --resume)
+# once more: 30,000 scenes, 6,000 steps from the 20,000-scene model
+$L data generate data/train --scenes 30000 --seed 0 --split base --workers 2
+$L train --data data/train --init runs/default_20k --out runs/default_30k --batch-size 64 --lr 3e-4 --warmup-steps 200 \
+    --max-steps 6000 --ckpt-every 250 --val-data data/val --val-every 2000 --threads 2 \
+    $([ -f runs/default_30k/checkpoint/config.json ] && echo --resume)
 # the learned ranking, on that model's own samples (everything else frozen)
-$L train --data data/train --init runs/default_20k --stage scorer --set samples=32 --out runs/default_scorer \
+$L train --data data/train --init runs/default_30k --stage scorer --set samples=32 --out runs/default_scorer_30k \
     --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/val --val-every 200 --ckpt-every 200 --threads 2 \
-    $([ -f runs/default_scorer/checkpoint/config.json ] && echo --resume)
-$L eval --model runs/default_scorer --data data/test --json | tee runs/default_eval.json
-.venv/bin/python -m lgdkit.model.io runs/default_scorer lgdkit/assets/default 32   # fp16, default K = 32
+    $([ -f runs/default_scorer_30k/checkpoint/config.json ] && echo --resume)
+$L eval --model runs/default_scorer_30k --data data/test --json | tee runs/default_eval.json
+.venv/bin/python -m lgdkit.model.io runs/default_scorer_30k lgdkit/assets/default 32   # fp16, default K = 32

@@ -64,12 +64,18 @@ def _encoder_settings(model) -> list:
     return [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
 
 
-def _cache_key(model, image_paths: list) -> str:
+def _image_ids(image_paths: list) -> list:
+    """[path, file size] of each image: what a feature cache is keyed and indexed by."""
+    return [[str(p), os.path.getsize(p)] for p in image_paths]
+
+
+def _cache_key(model, ids: list) -> str:
+    """The cache file's key: the encoder settings and the images' ``_image_ids``."""
     h = hashlib.sha1()
     h.update(json.dumps(_encoder_settings(model)).encode())
-    for p in image_paths:
-        h.update(str(p).encode())
-        h.update(str(os.path.getsize(p)).encode())
+    for p, size in ids:
+        h.update(p.encode())
+        h.update(str(size).encode())
     return h.hexdigest()[:16]
 
 
@@ -122,7 +128,8 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
     reuse: dict = {}  # image -> (earlier cache file, row) whose features are copied instead of recomputed
     if frozen:
         root = Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache"
-        key = _cache_key(model, image_paths)
+        ids = _image_ids(image_paths)
+        key = _cache_key(model, ids)
         cache_file = root / f"features_{model.cfg.vision}_{S}_{key}.npy"
         lb_file = cache_file.with_suffix(".letterbox.npy")
         if cache_file.exists() and lb_file.exists():
@@ -131,7 +138,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             log.info("using cached image features %s", cache_file)
         elif image_paths:
             known = _known_rows(root, model)
-            where = [known.get((str(p), os.path.getsize(p))) for p in image_paths]
+            where = [known.get(tuple(i)) for i in ids]
             files = {w[0] for w in where if w is not None}
             if len(files) == 1 and all(w is not None for w in where):  # a subset of one cache: read its rows
                 src = files.pop()
@@ -189,7 +196,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             side = cache_file.with_suffix(".paths.json")
             tmp = side.with_name(side.name + ".tmp")
             tmp.write_text(json.dumps({"encoder": _encoder_settings(model),
-                                       "images": [[str(p), os.path.getsize(p)] for p in image_paths]}))
+                                       "images": ids}))
             os.replace(tmp, side)
             features = np.load(cache_file, mmap_mode="r")
         else:

@@ -307,19 +307,14 @@ def train(opts: TrainOptions) -> dict:
 def _initial_config(opts: TrainOptions):
     """A new run's config: ``preset`` + overrides, or ``init``'s config + overrides (``score_head`` on for the
     scorer stage)."""
-    from lgdkit.model.config import make_config
+    from lgdkit.model.config import LGDConfig, make_config, with_overrides
 
     if not opts.init:
         return make_config(opts.preset, **opts.model_overrides)
-    from lgdkit.model.config import LGDConfig
     from lgdkit.model.io import read_config, resolve_model_dir
 
     cfg, _ = read_config(resolve_model_dir(opts.init))
-    d = cfg.to_dict()
-    unknown = sorted(set(opts.model_overrides) - set(d))
-    if unknown:
-        raise InputError(f"--set: LGDConfig has no field '{unknown[0]}'.")
-    d.update({k: v for k, v in opts.model_overrides.items() if v is not None})
+    d = with_overrides(cfg.to_dict(), opts.model_overrides)
     if opts.stage == "scorer":
         d["score_head"] = True
     return LGDConfig.from_dict(d)

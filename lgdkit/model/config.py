@@ -147,12 +147,15 @@ def make_config(preset: str = "cpu", **overrides) -> LGDConfig:
         from lgdkit.errors import InputError
 
         raise InputError(f"unknown preset '{preset}': choose one of {', '.join(PRESETS)}.")
-    names = {f.name for f in dataclasses.fields(LGDConfig)}
-    unknown = sorted(set(overrides) - names)
+    return LGDConfig(preset=preset, **with_overrides(PRESETS[preset], overrides))
+
+
+def with_overrides(fields: dict, overrides: dict) -> dict:
+    """``fields`` with the non-None ``overrides`` applied; an override that is no LGDConfig field is an
+    InputError (``--set FIELD=VALUE``)."""
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(LGDConfig)})
     if unknown:
         from lgdkit.errors import InputError
 
         raise InputError(f"LGDConfig has no field '{unknown[0]}' (--set FIELD=VALUE).")
-    kw = dict(PRESETS[preset])
-    kw.update({k: v for k, v in overrides.items() if v is not None})
-    return LGDConfig(preset=preset, **kw)
+    return {**fields, **{k: v for k, v in overrides.items() if v is not None}}

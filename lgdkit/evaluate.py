@@ -14,9 +14,14 @@ import numpy as np
 import torch
 
 from lgdkit.data.native import decode_seg, read_seg
-from lgdkit.geometry import grasp_success
+from lgdkit.geometry import IOU_THRESHOLD, grasp_success, max_iou, success_any
 
 log = logging.getLogger(__name__)
+
+
+FAILURES = ("wrong_object", "no_object", "angle", "placement")
+"""Why a top-1 grasp failed (``failure_kind``); ``failures`` in the metric dict gives each as a fraction of all
+evaluated samples, so success + the four sum to 1."""
 
 
 def harmonic(a: float | None, b: float | None) -> float | None:
@@ -30,9 +35,11 @@ def _rate(x: list) -> float | None:
 
 
 def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, seed: int = 0,
-                     batch_size: int = 64) -> np.ndarray:
-    """Top-1 grasps [N, 6] (model-input pixels) for every prepared sample."""
+                     batch_size: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Top-1 grasps [N, 6] (model-input pixels, score last) and all K samples [N, K, 5], for every prepared
+    sample."""
     out = np.zeros((len(prep), 6), dtype=np.float32)
+    every = np.zeros((len(prep), samples, 5), dtype=np.float32)
     for start in range(0, len(prep), batch_size):
         idx = np.arange(start, min(len(prep), start + batch_size))
         b = prep.batch(idx)
@@ -45,7 +52,20 @@ def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, 
             top = g[torch.arange(len(idx)), best]
             out[idx, :5] = top.cpu().numpy()
             out[idx, 5] = scores[torch.arange(len(idx)), best].cpu().numpy()
-    return out
+            every[idx] = g.cpu().numpy()
+    return out, every
+
+
+def failure_kind(top, gts, hit: int | None, target_id: int) -> str:
+    """Why a top-1 grasp ``[5]`` failed the paper's test against ``gts [M, 5]``: "wrong_object" (its centre
+    lies on another object: ``hit`` is the segmentation's object id there, None when unknown), "no_object"
+    (on the background), "angle" (it overlaps some ground-truth rectangle with IoU > 0.25, but none within
+    30°) or "placement" (on the target, but no ground-truth rectangle overlaps it enough)."""
+    if hit is not None and hit >= 0 and hit != target_id:
+        return "wrong_object"
+    if hit is not None and hit < 0:
+        return "no_object"
+    return "angle" if max_iou(top, gts) > IOU_THRESHOLD else "placement"
 
 
 def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
@@ -53,18 +73,22 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
     """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``."""
     model.eval()
     t0 = time.perf_counter()
-    top1 = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size)
+    top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size)
     elapsed = time.perf_counter() - t0
     heldout = set(getattr(reader, "heldout_templates", None) or [])
     scenes = getattr(reader, "scenes", None)
     seg_cache: dict = {}
-    res: dict = {"base": [], "new": [], "heldout": [], "wrong": []}
+    res: dict = {"base": [], "new": [], "heldout": [], "wrong": [], "wrong_base": [], "wrong_new": [], "any": []}
+    failures = dict.fromkeys(FAILURES, 0)
     for i in range(len(prep)):
         s = reader[i]
         ok = grasp_success(top1[i, :5], prep.gt_all[i])
-        res["base" if s.split == "base" else "new"].append(ok)
+        split = "base" if s.split == "base" else "new"
+        res[split].append(ok)
+        res["any"].append(bool(success_any(every[i], prep.gt_all[i]).any()))
         if s.template is not None and s.template in heldout:
             res["heldout"].append(ok)
+        hit = None
         if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
             if s.scene_id not in seg_cache:
                 seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
@@ -73,13 +97,21 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             x = int(np.clip((top1[i, 0] - px) / scale, 0, obj.shape[1] - 1))
             y = int(np.clip((top1[i, 1] - py) / scale, 0, obj.shape[0] - 1))
             hit = int(obj[y, x])
-            res["wrong"].append(hit >= 0 and hit != s.target.object_id)
+            wrong = hit >= 0 and hit != s.target.object_id
+            res["wrong"].append(wrong)
+            res["wrong_" + split].append(wrong)
+        if not ok:
+            failures[failure_kind(top1[i, :5], prep.gt_all[i], hit, s.target.object_id)] += 1
     seen, unseen = _rate(res["base"]), _rate(res["new"])
     all_ok = res["base"] + res["new"]
+    n = max(1, len(all_ok))
     return {"seen": seen, "unseen": unseen, "H": harmonic(seen, unseen), "success": _rate(all_ok) or 0.0,
             "n_seen": len(res["base"]), "n_unseen": len(res["new"]),
-            "wrong_object_rate": _rate(res["wrong"]), "heldout_templates": _rate(res["heldout"]),
-            "n_heldout_templates": len(res["heldout"]), "steps": steps if sampler == "ddim" else model.cfg.T,
+            "wrong_object_rate": _rate(res["wrong"]), "wrong_object_seen": _rate(res["wrong_base"]),
+            "wrong_object_unseen": _rate(res["wrong_new"]), "heldout_templates": _rate(res["heldout"]),
+            "n_heldout_templates": len(res["heldout"]), "any_of_k": _rate(res["any"]),
+            "failures": {k: round(v / n, 4) for k, v in failures.items()},
+            "steps": steps if sampler == "ddim" else model.cfg.T,
             "samples": samples, "sampler": sampler, "ms_per_query": round(1e3 * elapsed / max(1, len(prep)), 2)}
 
 

@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import argparse
+
 from lgdkit.cli._common import add_format_arg, add_model_args, print_json
+
+EPILOG = """\
+--json fields: seen, unseen, H (top-1 success on base / new categories, the paper's test, and their harmonic
+mean), success, n_seen, n_unseen, wrong_object_rate (top-1 centre on another object, from the segmentation)
+and its wrong_object_seen / wrong_object_unseen, heldout_templates, any_of_k (some of the K samples
+succeeds: the ranking's headroom), failures {wrong_object, no_object, angle, placement} (why the top-1
+failed, fractions of all samples: success + failures = 1), steps, samples, sampler, ms_per_query."""
 
 
 def register(sub, verb: str, help_text: str) -> None:
-    p = sub.add_parser(verb, help=help_text, description=help_text)
+    p = sub.add_parser(verb, help=help_text, description=help_text, epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add_model_args(p)
     p.add_argument("--data", required=True, help="dataset directory")
     add_format_arg(p)
@@ -39,4 +49,7 @@ def run(args) -> int:
     print(f"  H      {_fmt(res['H'])}")
     print(f"  wrong-object rate {_fmt(res['wrong_object_rate'])}   held-out templates "
           f"{_fmt(res['heldout_templates'])} (n={res['n_heldout_templates']})   {res['ms_per_query']} ms/query")
+    f = res["failures"]
+    print(f"  failures: another object {f['wrong_object']:.3f}, no object {f['no_object']:.3f}, angle "
+          f"{f['angle']:.3f}, placement {f['placement']:.3f}; some of the K samples succeeds {_fmt(res['any_of_k'])}")
     return 0

@@ -181,8 +181,10 @@ def train(opts: TrainOptions) -> dict:
         from lgdkit.model.io import load_model
 
         start = load_model(opts.init, text_weights=opts.text_weights)
-        missing = set(model.load_state_dict(start.state_dict(), strict=False).missing_keys)
-        fresh = {k for k in missing if not k.startswith("core.head.scorer.")}
+        weights, grown = grow_layers(model, start)
+        loaded = model.load_state_dict(weights, strict=False)
+        fresh = {k for k in loaded.missing_keys if not k.startswith(("core.head.scorer.", *grown))}
+        fresh |= set(loaded.unexpected_keys)  # e.g. fewer layers than the init model: nothing is dropped silently
         if fresh:
             raise InputError(f"--init {opts.init}: its weights do not fit the overridden config (e.g. {min(fresh)}).")
         del start
@@ -302,6 +304,37 @@ def train(opts: TrainOptions) -> dict:
         dist.barrier()
         dist.destroy_process_group()
     return summary
+
+
+def grow_layers(model, start) -> tuple[dict, tuple]:
+    """``start``'s weights for ``model`` when ``model`` has more layers (``--init M --set fusion_layers=N`` or
+    ``image_layers=N`` above M's): the added layers start as the identity (pre-LN residual blocks whose output
+    projections are zeroed), so the grown model computes exactly what ``start`` did and training goes on from
+    there. Added fusion layers go first (the last layer's cross-attention stays the guiding region); added
+    image layers go last. -> (state dict to load, state-dict prefixes of the added layers)."""
+    weights = start.state_dict()
+    head, old = model.core.head, start.cfg
+    if model.cfg.head != "lgd" or old.head != "lgd":
+        return weights, ()
+    grown = []
+    add_f = len(head.fusion) - old.fusion_layers
+    if add_f > 0:
+        p = "core.head.fusion."
+        weights = {(f"{p}{int(k[len(p):].split('.')[0]) + add_f}.{k[len(p):].split('.', 1)[1]}"
+                    if k.startswith(p) else k): v for k, v in weights.items()}
+        grown += [f"{p}{i}." for i in range(add_f)]
+    grown += [f"core.head.img_layers.{i}." for i in range(old.image_layers, len(head.img_layers))]
+    with torch.no_grad():
+        for i in range(max(add_f, 0)):
+            layer = head.fusion[i]
+            for lin in (layer.self_attn.out_proj, layer.cross_attn.out_proj, layer.ffn[-1]):
+                lin.weight.zero_()
+                lin.bias.zero_()
+        for i in range(old.image_layers, len(head.img_layers)):
+            for lin in (head.img_layers[i].self_attn.out_proj, head.img_layers[i].linear2):
+                lin.weight.zero_()
+                lin.bias.zero_()
+    return weights, tuple(grown)
 
 
 def _initial_config(opts: TrainOptions):

@@ -106,6 +106,12 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
         train(_opts(blocks, tmp_path / "x", max_steps=2, stage="scorer"))
     with pytest.raises(InputError):
         train(_opts(blocks, tmp_path / "y", max_steps=2, init=str(tmp_path / "base"), model_overrides={"nope": 1}))
+    with pytest.raises(InputError, match="do not fit"):  # fewer layers than the init model: nothing dropped
+        train(_opts(blocks, tmp_path / "z", max_steps=2, init=str(tmp_path / "base"),
+                    model_overrides={"fusion_layers": 0}))
+    grown = train(_opts(blocks, tmp_path / "g", max_steps=2, init=str(tmp_path / "base"),
+                        model_overrides={"fusion_layers": 2}))
+    assert grown["step"] == 2
     summary = train(_opts(blocks, tmp_path / "sc", max_steps=20, init=str(tmp_path / "base"), stage="scorer",
                           val_data=blocks, val_every=20, ckpt_every=10))
     assert summary["step"] == 20 and "last_val" in summary
@@ -121,3 +127,30 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
     assert {"l_score", "top1_learned", "top1_heuristic", "any_of_k"} <= set(logs[-2])
     res = evaluate(str(tmp_path / "sc"), blocks, show_progress=False)
     assert 0.0 <= res["success"] <= 1.0
+
+
+def test_grown_layers_start_as_the_identity():
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+    from lgdkit.train import grow_layers
+
+    torch.manual_seed(0)
+    start = LGD(make_config("tiny", dropout=0.0)).eval()
+    grown = LGD(make_config("tiny", dropout=0.0, fusion_layers=3, image_layers=1)).eval()
+    weights, added = grow_layers(grown, start)
+    assert added == ("core.head.fusion.0.", "core.head.fusion.1.", "core.head.img_layers.0.")
+    missing = grown.load_state_dict(weights, strict=False).missing_keys
+    assert missing and all(k.startswith(added) for k in missing)
+    g = start.cfg.image_size // 16
+    patches = torch.randn(2, int(start.core.vision.out_channels), g, g)
+    tokens = torch.randn(2, 5, start.core.head.text_proj[0].in_features)
+    mask = torch.ones(2, 5, dtype=torch.bool)
+    with torch.no_grad():
+        a = start.core.head.fuse(patches, tokens, mask)
+        b = grown.core.head.fuse(patches, tokens, mask)
+    for x, y in zip(a, b):
+        assert torch.allclose(x, y, atol=1e-6)
+    # and the added layers do train: the zeroed projections get gradients
+    loss = grown.core.head.fuse(patches, tokens, mask)[1].pow(2).sum()
+    loss.backward()
+    assert grown.core.head.fusion[0].cross_attn.out_proj.weight.grad.abs().sum() > 0

@@ -31,7 +31,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init", default=None, metavar="MODEL",
                    help="start from this model's config and weights (checkpoint/run directory or 'default'); "
-                        "--set changes its fields")
+                        "--set changes its fields; more fusion_layers / image_layers than it has are added as "
+                        "identity layers (the grown model starts out computing what MODEL did)")
     p.add_argument("--stage", default="all", choices=["all", "scorer"],
                    help="all: the model's losses; scorer: only the learned ranking (score_head) on the frozen "
                         "--init model's own samples")

@@ -316,24 +316,25 @@ def grow_layers(model, start) -> tuple[dict, tuple]:
     head, old = model.core.head, start.cfg
     if model.cfg.head != "lgd" or old.head != "lgd":
         return weights, ()
-    grown = []
     add_f = len(head.fusion) - old.fusion_layers
-    if add_f > 0:
+    new_img = range(old.image_layers, len(head.img_layers))
+    grown = [f"core.head.fusion.{i}." for i in range(max(add_f, 0))]
+    grown += [f"core.head.img_layers.{i}." for i in new_img]
+    if add_f > 0:  # the init model's fusion layer i becomes layer i + add_f
         p = "core.head.fusion."
-        weights = {(f"{p}{int(k[len(p):].split('.')[0]) + add_f}.{k[len(p):].split('.', 1)[1]}"
-                    if k.startswith(p) else k): v for k, v in weights.items()}
-        grown += [f"{p}{i}." for i in range(add_f)]
-    grown += [f"core.head.img_layers.{i}." for i in range(old.image_layers, len(head.img_layers))]
+
+        def shifted(k: str) -> str:
+            i, rest = k[len(p):].split(".", 1)
+            return f"{p}{int(i) + add_f}.{rest}"
+
+        weights = {(shifted(k) if k.startswith(p) else k): v for k, v in weights.items()}
+    outputs = [lin for i in range(max(add_f, 0)) for lin in
+               (head.fusion[i].self_attn.out_proj, head.fusion[i].cross_attn.out_proj, head.fusion[i].ffn[-1])]
+    outputs += [lin for i in new_img for lin in (head.img_layers[i].self_attn.out_proj, head.img_layers[i].linear2)]
     with torch.no_grad():
-        for i in range(max(add_f, 0)):
-            layer = head.fusion[i]
-            for lin in (layer.self_attn.out_proj, layer.cross_attn.out_proj, layer.ffn[-1]):
-                lin.weight.zero_()
-                lin.bias.zero_()
-        for i in range(old.image_layers, len(head.img_layers)):
-            for lin in (head.img_layers[i].self_attn.out_proj, head.img_layers[i].linear2):
-                lin.weight.zero_()
-                lin.bias.zero_()
+        for lin in outputs:
+            lin.weight.zero_()
+            lin.bias.zero_()
     return weights, tuple(grown)
 
 

@@ -2,7 +2,7 @@
 # The comparison table of docs/benchmarks.md: LGD, its ablations and GR-ConvNet + text, trained on the same
 # data with the same budget (STEPS steps of batch BATCH), evaluated on the same test set. The table in
 # docs/benchmarks.md was measured with data/train at 10,000 scenes (scripts/default_model.sh later grows it to
-# 20,000: pass DATA=... to compare on a fixed set).
+# 30,000: pass DATA=... to compare on a fixed set).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 L=".venv/bin/lgdkit"

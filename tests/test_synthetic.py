@@ -128,6 +128,37 @@ def test_split_restricts_targets_to_unseen_categories(tmp_path):
     assert all(ds[i].split == "new" and ds[i].target.category in new for i in range(len(ds)))
 
 
+def test_distractors_all_puts_unprompted_unseen_objects_into_base_scenes(tmp_path):
+    new = set(default_split()["new"])
+    cats = {}
+    for distractors in ("split", "all"):
+        out = tmp_path / distractors
+        generate_dataset(out, 6, seed=7, workers=1, split="base", style="plain", distractors=distractors,
+                         progress=False)
+        ds = NativeDataset(out)
+        assert len(ds) >= 1 and all(ds[i].split == "base" and ds[i].target.category not in new
+                                    for i in range(len(ds)))
+        scenes = [json.loads(line) for line in (out / "scenes.jsonl").read_text().splitlines()]
+        cats[distractors] = [{o["category"] for o in s["objects"]} for s in scenes]
+        assert all(c - new for c in cats[distractors])  # every scene has something a prompt may target
+        assert json.loads((out / "info.json").read_text())["config"]["distractors"] == distractors
+    assert not any(c & new for c in cats["split"])
+    assert any(c & new for c in cats["all"])
+
+
+def test_a_dataset_from_before_a_setting_existed_resumes_with_its_default(reference, tmp_path):
+    out = tmp_path / "old"
+    generate_dataset(out, 2, seed=SEED, workers=1, progress=False)
+    info = json.loads((out / "info.json").read_text())
+    del info["config"]["distractors"]  # as written before the setting existed
+    (out / "info.json").write_text(json.dumps(info))
+    with pytest.raises(Exception, match="different 'config'"):
+        generate_dataset(out, 4, seed=SEED, workers=1, progress=False, distractors="all")
+    generate_dataset(out, 4, seed=SEED, workers=1, progress=False)
+    assert _files(out) == _files(reference)
+    assert json.loads((out / "info.json").read_text())["config"]["distractors"] == "split"
+
+
 def test_lift_rate_replays_the_labels_of_generated_scenes(reference):
     from lgdkit.data.synthetic import measure_lift_rate
 
@@ -142,7 +173,7 @@ def test_bad_settings_are_input_errors(tmp_path):
     from lgdkit.data.synthetic import SynthConfig
     from lgdkit.errors import InputError
 
-    for kwargs in ({"split": "seen"}, {"style": "fancy"}, {"workers": 0},
+    for kwargs in ({"split": "seen"}, {"style": "fancy"}, {"workers": 0}, {"distractors": "some"},
                    {"config": SynthConfig(category_split={"base": ["mug"], "new": ["unicorn"]})},
                    {"split": "new", "config": SynthConfig(category_split={"base": ["mug"], "new": []})}):
         with pytest.raises(InputError):

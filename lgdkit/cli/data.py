@@ -31,7 +31,11 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("--size", type=int, default=224, help="image size in pixels (default 224)")
     g.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     g.add_argument("--split", default="all", choices=["base", "new", "all"],
-                   help="categories to use: base (seen), new (unseen) or all (default)")
+                   help="categories prompts target: base (seen), new (unseen) or all (default)")
+    g.add_argument("--distractors", default="split", choices=["split", "all"],
+                   help="categories of the other objects in a scene: those of --split (default) or all; "
+                        "'--split base --distractors all' puts unseen-category objects, never prompted, "
+                        "into training scenes, as Grasp-Anything++ does")
     g.add_argument("--style", default="randomized", choices=["plain", "randomized"],
                    help="looks: randomized textures/lights/camera (default) or plain")
     g.set_defaults(func=run_generate)
@@ -65,7 +69,7 @@ def run_generate(args) -> int:
             raise
         raise NotAvailableError("'lgdkit data generate' is not built yet (issue 7).") from None
     summary = generate_dataset(args.out, args.scenes, seed=args.seed, size=args.size, workers=args.workers,
-                               split=args.split, style=args.style)
+                               split=args.split, style=args.style, distractors=args.distractors)
     print_json(summary)
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png")
     return 0

@@ -27,6 +27,7 @@ log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = "lgdkit-synthetic-1"
 SPLIT_CHOICES = ("all", "base", "new")
+DISTRACTOR_CHOICES = ("split", "all")
 
 
 @dataclass
@@ -34,6 +35,9 @@ class SynthConfig:
     """Generation settings (all stored in info.json).
 
     size: image side in pixels; style: "randomized" or "plain"; split: which categories prompts may target;
+    distractors: which categories the other objects of a scene come from: "split" (a base-split scene holds
+    base categories only) or "all" (any category, as in Grasp-Anything++, whose training images hold
+    unseen-category objects that no training prompt names; only matters for split "base");
     n_objects: inclusive range of objects per scene; prompts_per_scene: at most this many prompts;
     part_prompt_prob: chance of a part-level prompt for multi-part categories; heldout_prob: chance that a
     prompt uses a held-out template (for language-generalisation evaluation; trainers skip those);
@@ -45,6 +49,7 @@ class SynthConfig:
     size: int = 224
     style: str = "randomized"
     split: str = "all"
+    distractors: str = "split"
     n_objects: tuple = (1, 8)
     prompts_per_scene: int = 4
     part_prompt_prob: float = 0.5
@@ -85,10 +90,11 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     rng = np.random.default_rng([seed, index])
     split_of = {c: s for s, cats in cfg.category_split.items() for c in cats}
     targets = [c for c in CATEGORIES if cfg.split == "all" or split_of.get(c) == cfg.split]
-    pool = targets if cfg.split == "base" else list(CATEGORIES)
+    restricted = cfg.split == "base" and cfg.distractors == "split"
+    pool = targets if restricted else list(CATEGORIES)
     client.resetSimulation()
     spec = sample_scene_spec(rng, tuple(cfg.n_objects), cfg.style, categories=pool,
-                             require_one_of=targets if cfg.split == "new" else None)
+                             require_one_of=targets if cfg.split != "all" and not restricted else None)
     built = build_scene(client, spec)
     settle(client, built)
     camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z)
@@ -225,14 +231,37 @@ def _info(seed: int, cfg: SynthConfig) -> dict:
     }
 
 
+def _fill_new_settings(out_dir) -> None:
+    """A dataset written before a ``SynthConfig`` setting existed was made with that setting's default: add
+    it to the dataset's info.json, so that resuming compares like with like (another value is then refused
+    instead of mixing two datasets)."""
+    import json
+
+    from lgdkit.data.native import INFO_FILE, _atomic_write_bytes
+
+    path = Path(out_dir) / INFO_FILE
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return  # no dataset yet, or a broken one: the writer says so
+    conf = info.get("config") if isinstance(info, dict) else None
+    if not isinstance(conf, dict) or info.get("generator_version") != GENERATOR_VERSION:
+        return
+    missing = {k: v for k, v in asdict(SynthConfig()).items() if k != "category_split" and k not in conf}
+    if missing:
+        info["config"] = {**conf, **missing}
+        _atomic_write_bytes(path, (json.dumps(info, indent=2) + "\n").encode())
+
+
 def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, workers: int = 1,
                      split: str = "all", style: str = "randomized", progress: bool = True,
-                     config: SynthConfig | None = None) -> dict:
+                     config: SynthConfig | None = None, distractors: str | None = None) -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
     settings skips committed scenes (and a larger ``scenes`` extends the dataset). ``config`` overrides
-    the defaults of ``SynthConfig`` (its size/style/split are replaced by the arguments). Returns a summary:
+    the defaults of ``SynthConfig`` (its size/style/split, and distractors if given, are replaced by the
+    arguments). Returns a summary:
     scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
     """
     from lgdkit.data.native import NativeWriter
@@ -246,7 +275,10 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     if scenes < 0 or workers < 1 or size < 32:
         raise InputError("Need scenes >= 0, workers >= 1 and an image size of at least 32 pixels.")
     cfg = config or SynthConfig()
-    cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split})
+    cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split,
+                         **({"distractors": distractors} if distractors is not None else {})})
+    if cfg.distractors not in DISTRACTOR_CHOICES:
+        raise InputError(f"Unknown distractors {cfg.distractors!r}; use one of {', '.join(DISTRACTOR_CHOICES)}.")
     if not cfg.category_split:
         cfg.category_split = default_split()
     unknown = sorted({c for cats in cfg.category_split.values() for c in cats} - set(CATEGORIES))
@@ -255,6 +287,7 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     if split != "all" and not cfg.category_split[split]:
         raise InputError(f"The '{split}' category split is empty: no object could be a target.")
     info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes}
+    _fill_new_settings(out_dir)
     t0 = time.perf_counter()
     n_new_scenes = n_new_samples = n_new_grasps = 0
     with NativeWriter(out_dir, info, resume=True) as writer:

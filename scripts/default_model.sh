@@ -23,9 +23,20 @@ $L data generate data/train --scenes 30000 --seed 0 --split base --workers 2
 $L train --data data/train --init runs/default_20k --out runs/default_30k --batch-size 64 --lr 3e-4 --warmup-steps 200 \
     --max-steps 6000 --ckpt-every 250 --val-data data/val --val-every 2000 --threads 2 \
     $([ -f runs/default_30k/checkpoint/config.json ] && echo --resume)
+# once more: 45,000 scenes, 8,000 steps from the 30,000-scene model
+$L data generate data/train --scenes 45000 --seed 0 --split base --workers 2
+$L train --data data/train --init runs/default_30k --out runs/default_45k --batch-size 64 --lr 3e-4 --warmup-steps 200 \
+    --max-steps 8000 --ckpt-every 250 --val-data data/val --val-every 2000 --threads 2 \
+    $([ -f runs/default_45k/checkpoint/config.json ] && echo --resume)
+# 15,000 scenes whose other objects may be of unseen categories that no prompt names (as Grasp-Anything++'s
+# training images), 3,000 steps from the 45,000-scene model
+$L data generate data/train_all --scenes 15000 --seed 3000 --split base --distractors all --workers 2
+$L train --data data/train_all --init runs/default_45k --out runs/distr_all --batch-size 64 --lr 3e-4 --warmup-steps 200 \
+    --max-steps 3000 --ckpt-every 250 --val-data data/val --val-every 1000 --threads 2 \
+    $([ -f runs/distr_all/checkpoint/config.json ] && echo --resume)
 # the learned ranking, on that model's own samples (everything else frozen)
-$L train --data data/train --init runs/default_30k --stage scorer --set samples=32 --out runs/default_scorer_30k \
+$L train --data data/train_all --init runs/distr_all --stage scorer --set samples=32 --out runs/distr_all_scorer \
     --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/val --val-every 200 --ckpt-every 200 --threads 2 \
-    $([ -f runs/default_scorer_30k/checkpoint/config.json ] && echo --resume)
-$L eval --model runs/default_scorer_30k --data data/test --json | tee runs/default_eval.json
-.venv/bin/python -m lgdkit.model.io runs/default_scorer_30k lgdkit/assets/default 32   # fp16, default K = 32
+    $([ -f runs/distr_all_scorer/checkpoint/config.json ] && echo --resume)
+$L eval --model runs/distr_all_scorer --data data/test --json | tee runs/default_eval.json
+.venv/bin/python -m lgdkit.model.io runs/distr_all_scorer lgdkit/assets/default 32   # fp16, default K = 32

@@ -4,7 +4,8 @@ prompts and ground-truth grasps in model-input pixels. Training and evaluation s
 With a frozen backbone the features of every unique image are computed once and cached on disk next to the
 dataset (``<data>/.lgdkit_cache/``, written atomically), so ablations and baselines on the same data reuse them.
 Each cache lists its images (path and size) beside it: a subset of a cached set (a validation split) reads the
-cache's rows, and a grown dataset encodes only its new images. Unique prompts are encoded once (MiniLM is frozen).
+cache's rows, and a grown dataset encodes only its new images (its smaller caches, now covered, are removed).
+Unique prompts are encoded once (MiniLM is frozen).
 """
 
 from __future__ import annotations
@@ -97,6 +98,31 @@ def _known_rows(root: Path, model) -> dict:
         for row, (path, size) in enumerate(meta.get("images", [])):
             out.setdefault((path, size), (npy, row))
     return out
+
+
+def _drop_superseded(root: Path, model, keep: Path, ids: list) -> None:
+    """Delete the feature caches in ``root`` (same encoder settings) whose every image is in ``ids``, the
+    images of the cache ``keep`` just written: lookups prefer the newest cache, so they would never be read
+    again (a grown dataset would otherwise keep every smaller copy of its features). A file another process
+    still has open stays readable to it (POSIX); one that cannot be removed is left."""
+    have = {tuple(i) for i in ids}
+    settings = _encoder_settings(model)
+    for side in root.glob(f"features_{model.cfg.vision}_{model.cfg.image_size}_*.paths.json"):
+        npy = side.with_name(side.name[: -len(".paths.json")] + ".npy")
+        if npy == keep:
+            continue
+        try:
+            meta = json.loads(side.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if meta.get("encoder") != settings or not all(tuple(i) in have for i in meta.get("images", [])):
+            continue
+        for f in (side, npy, npy.with_suffix(".letterbox.npy")):
+            try:
+                f.unlink(missing_ok=True)
+            except OSError:
+                pass
+        log.info("removed %s: its images are all in %s", npy.name, keep.name)
 
 
 def _load_letterboxed(model, path) -> tuple[torch.Tensor, tuple]:
@@ -198,6 +224,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             tmp.write_text(json.dumps({"encoder": _encoder_settings(model),
                                        "images": ids}))
             os.replace(tmp, side)
+            _drop_superseded(root, model, cache_file, ids)
             features = np.load(cache_file, mmap_mode="r")
         else:
             images = torch.cat(imgs) if imgs else torch.zeros(0, 3, S, S, dtype=torch.uint8)

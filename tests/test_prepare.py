@@ -47,6 +47,7 @@ def test_subsets_and_a_grown_set_reuse_cached_features(tmp_path, counted_model):
     full = prepare(reader, m, cache_dir=cache, show_progress=False)  # the "grown" set: only new images encoded
     n_images = len(set(str(reader[i].image) for i in range(n)))
     assert m.encoded == n_images - n_first
+    assert len(list(cache.glob("*.paths.json"))) == 1 == len(list(cache.glob("features_*.letterbox.npy")))
     fresh = prepare(reader, m, cache_dir=tmp_path / "fresh", show_progress=False)
     for i in range(n):
         np.testing.assert_array_equal(_features(full, i), _features(fresh, i))

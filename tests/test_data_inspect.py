@@ -77,3 +77,16 @@ def test_cli_generate_says_when_the_generator_is_missing(monkeypatch, tmp_path, 
     monkeypatch.setitem(sys.modules, "lgdkit.data.synthetic", None)  # as if the module did not exist
     assert main(["data", "generate", str(tmp_path / "g"), "--scenes", "1"]) == 2
     assert "not built yet" in capsys.readouterr().err
+
+
+def test_cli_generate_passes_distractors_and_refuses_to_mix_settings(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "g"
+    args = ["data", "generate", str(out), "--scenes", "2", "--split", "base", "--style", "plain"]
+    assert main(args + ["--distractors", "all"]) == 0
+    assert json.loads((out / "info.json").read_text())["config"]["distractors"] == "all"
+    capsys.readouterr()
+    assert main(args[:4] + ["3"] + args[5:]) == 2  # the default, "split", would mix two datasets
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "different 'config'" in err

@@ -80,42 +80,43 @@ def _cache_key(model, ids: list) -> str:
     return h.hexdigest()[:16]
 
 
-def _known_rows(root: Path, model) -> dict:
-    """(image path, file size) -> (cache file, row) over the feature caches in ``root`` written with this
-    model's encoder settings (each cache's ``.paths.json`` lists its images); the newest cache wins."""
-    out: dict = {}
+def _caches(root: Path, model) -> list:
+    """[(side file, cache .npy, its images as [path, size] lists)] of the feature caches in ``root`` written
+    with this model's encoder settings (each cache's ``.paths.json`` lists its images), newest first."""
     settings = _encoder_settings(model)
     sides = sorted(root.glob(f"features_{model.cfg.vision}_{model.cfg.image_size}_*.paths.json"),
                    key=lambda f: f.stat().st_mtime, reverse=True)
+    out = []
     for side in sides:
-        npy = side.with_name(side.name[: -len(".paths.json")] + ".npy")
         try:
             meta = json.loads(side.read_text())
         except (OSError, json.JSONDecodeError):
             continue
-        if meta.get("encoder") != settings or not npy.exists() or not npy.with_suffix(".letterbox.npy").exists():
+        if meta.get("encoder") == settings:
+            out.append((side, side.with_name(side.name[: -len(".paths.json")] + ".npy"), meta.get("images", [])))
+    return out
+
+
+def _known_rows(root: Path, model) -> dict:
+    """(image path, file size) -> (cache file, row) over the complete feature caches in ``root`` (``_caches``);
+    the newest cache wins."""
+    out: dict = {}
+    for _, npy, images in _caches(root, model):
+        if not npy.exists() or not npy.with_suffix(".letterbox.npy").exists():
             continue
-        for row, (path, size) in enumerate(meta.get("images", [])):
+        for row, (path, size) in enumerate(images):
             out.setdefault((path, size), (npy, row))
     return out
 
 
 def _drop_superseded(root: Path, model, keep: Path, ids: list) -> None:
-    """Delete the feature caches in ``root`` (same encoder settings) whose every image is in ``ids``, the
-    images of the cache ``keep`` just written: lookups prefer the newest cache, so they would never be read
-    again (a grown dataset would otherwise keep every smaller copy of its features). A file another process
-    still has open stays readable to it (POSIX); one that cannot be removed is left."""
+    """Delete the feature caches in ``root`` (``_caches``) whose every image is in ``ids``, the images of the
+    cache ``keep`` just written: lookups prefer the newest cache, so they would never be read again (a grown
+    dataset would otherwise keep every smaller copy of its features). A file another process still has open
+    stays readable to it (POSIX); one that cannot be removed is left."""
     have = {tuple(i) for i in ids}
-    settings = _encoder_settings(model)
-    for side in root.glob(f"features_{model.cfg.vision}_{model.cfg.image_size}_*.paths.json"):
-        npy = side.with_name(side.name[: -len(".paths.json")] + ".npy")
-        if npy == keep:
-            continue
-        try:
-            meta = json.loads(side.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if meta.get("encoder") != settings or not all(tuple(i) in have for i in meta.get("images", [])):
+    for side, npy, images in _caches(root, model):
+        if npy == keep or not all(tuple(i) in have for i in images):
             continue
         for f in (side, npy, npy.with_suffix(".letterbox.npy")):
             try:

@@ -38,8 +38,9 @@ class TrainOptions:
     model_overrides: dict = field(default_factory=dict)
     format: str | None = None
     val_data: str | None = None
-    """Validation dataset; default: a held-out 5 % of the training scenes (at most ``val_max`` samples)."""
+    """Validation dataset; default: a held-out 5 % of the training scenes."""
     val_max: int = 256
+    """Validate on at most this many samples (the first of ``val_data``); 0: all of them."""
     epochs: float = 10.0
     max_steps: int | None = None
     """Stop after this many optimiser steps (overrides epochs)."""
@@ -90,8 +91,8 @@ def lr_at(step: int, total: int, opts: TrainOptions) -> float:
     return opts.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
 
 
-def split_val(reader, fraction: float = 0.05, limit: int = 256, seed: int = 0):
-    """Indices (train, val) split by scene (never the same image in both)."""
+def split_val(reader, fraction: float = 0.05, limit: int | None = 256, seed: int = 0):
+    """Indices (train, val) split by scene (never the same image in both); at most ``limit`` val samples."""
     scene_of = [getattr(reader[i], "scene_id", None) or str(reader[i].image) for i in range(len(reader))]
     scenes = sorted(set(scene_of))
     rng = np.random.default_rng(seed)
@@ -196,11 +197,14 @@ def train(opts: TrainOptions) -> dict:
     reader = open_dataset(opts.data, opts.format)
     if len(reader) == 0:
         raise InputError(f"{opts.data} holds no samples.")
+    if opts.val_max < 0:
+        raise InputError(f"--val-max must be >= 0 (0: the whole validation set), not {opts.val_max}.")
+    cap = opts.val_max or None
     if opts.val_data:
         tr_idx, val_reader = list(range(len(reader))), open_dataset(opts.val_data, opts.format)
-        val_reader = Subset(val_reader, range(min(len(val_reader), opts.val_max)))
+        val_reader = Subset(val_reader, range(len(val_reader))[:cap])
     else:
-        tr_idx, va_idx = split_val(reader, limit=opts.val_max, seed=opts.seed)
+        tr_idx, va_idx = split_val(reader, limit=cap, seed=opts.seed)
         val_reader = Subset(reader, va_idx) if va_idx else None
     heldout = set(getattr(reader, "heldout_templates", None) or [])
     if heldout:  # held-out prompt templates are for evaluation only

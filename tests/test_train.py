@@ -49,6 +49,19 @@ def test_refuses_to_overwrite_a_run_without_resume(blocks, tmp_path):
         train(_opts(blocks, tmp_path / "run", max_steps=2))
 
 
+def test_val_max_caps_the_validation_set_and_zero_means_all(blocks, tmp_path):
+    from lgdkit.data.formats import open_dataset
+
+    n = len(open_dataset(blocks))
+    for cap, expected in ((3, 3), (0, n)):
+        train(_opts(blocks, tmp_path / f"run{cap}", max_steps=2, val_data=blocks, val_every=2, val_max=cap))
+        lines = [json.loads(x) for x in (tmp_path / f"run{cap}/metrics.jsonl").read_text().splitlines()]
+        val = [x["val"] for x in lines if "val" in x][-1]
+        assert val["n_seen"] + val["n_unseen"] == expected
+    with pytest.raises(InputError, match="val-max"):
+        train(_opts(blocks, tmp_path / "bad", max_steps=2, val_data=blocks, val_max=-1))
+
+
 def test_resume_after_kill_matches_uninterrupted_run(blocks, tmp_path):
     steps = 80
     train(_opts(blocks, tmp_path / "ref", max_steps=steps, ckpt_every=5))

@@ -27,6 +27,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--ema-decay", type=float, default=0.999)
     p.add_argument("--val-data", default=None, help="validation dataset (default: 5%% of the training scenes)")
     p.add_argument("--val-every", type=int, default=1000)
+    p.add_argument("--val-max", type=int, default=256, metavar="N",
+                   help="validate on the first N samples of the validation set (0: all)")
     p.add_argument("--ckpt-every", type=int, default=500)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init", default=None, metavar="MODEL",
@@ -63,8 +65,8 @@ def run(args) -> int:
     from lgdkit.train import TrainOptions, train
 
     opts = TrainOptions(data=args.data, out=args.out, preset=args.preset, model_overrides=parse_overrides(args.set),
-                        format=args.format, val_data=args.val_data, epochs=args.epochs, max_steps=args.max_steps,
-                        stop_after=args.stop_after,
+                        format=args.format, val_data=args.val_data, val_max=args.val_max, epochs=args.epochs,
+                        max_steps=args.max_steps, stop_after=args.stop_after,
                         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                         warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, val_every=args.val_every,
                         ckpt_every=args.ckpt_every, resume=args.resume, init=args.init, stage=args.stage,

@@ -283,8 +283,8 @@ def train(opts: TrainOptions) -> dict:
                 val = _validate(model, ema, names, val_prep, val_reader, score_prepared)
                 with open(metrics, "a") as f:
                     f.write(json.dumps({"step": step, "val": val}) + "\n")
-                log.info("step %d: val success %.3f (seen %.3f, unseen %s)", step, val["success"], val["seen"],
-                         val["unseen"])
+                rates = ", ".join(f"{k} " + ("-" if val[k] is None else f"{val[k]:.3f}") for k in ("seen", "unseen"))
+                log.info("step %d: val success %.3f (%s)", step, val["success"], rates)
                 summary["last_val"] = val
                 _train_mode(model)
             if rank == 0 and (step % opts.ckpt_every == 0 or step == total):

@@ -62,7 +62,9 @@ class Prepared:
 
 def _encoder_settings(model) -> list:
     cfg = model.cfg
-    return [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
+    settings = [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
+    # settings added later join the key only when set, so the caches written before them keep their keys
+    return settings + (["fine"] if cfg.vision_fine else [])
 
 
 def _image_ids(image_paths: list) -> list:

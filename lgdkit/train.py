@@ -312,14 +312,19 @@ def train(opts: TrainOptions) -> dict:
 
 def grow_layers(model, start) -> tuple[dict, tuple]:
     """``start``'s weights for ``model`` when ``model`` has more layers (``--init M --set fusion_layers=N`` or
-    ``image_layers=N`` above M's): the added layers start as the identity (pre-LN residual blocks whose output
-    projections are zeroed), so the grown model computes exactly what ``start`` did and training goes on from
+    ``image_layers=N`` above M's) or more image-feature channels (``--set vision_fine=true``): the added layers
+    start as the identity (pre-LN residual blocks whose output projections are zeroed) and the added channels'
+    input weights at zero, so the grown model computes exactly what ``start`` did and training goes on from
     there. Added fusion layers go first (the last layer's cross-attention stays the guiding region); added
     image layers go last. -> (state dict to load, state-dict prefixes of the added layers)."""
     weights = start.state_dict()
     head, old = model.core.head, start.cfg
     if model.cfg.head != "lgd" or old.head != "lgd":
         return weights, ()
+    k_in = "core.head.img_proj.0.weight"
+    w_old, w_new = weights[k_in], head.img_proj[0].weight
+    if w_old.shape[1] < w_new.shape[1] and w_old.shape[0] == w_new.shape[0]:  # the old channels come first
+        weights[k_in] = torch.cat([w_old, w_old.new_zeros(w_old.shape[0], w_new.shape[1] - w_old.shape[1])], 1)
     add_f = len(head.fusion) - old.fusion_layers
     new_img = range(old.image_layers, len(head.img_layers))
     grown = [f"core.head.fusion.{i}." for i in range(max(add_f, 0))]

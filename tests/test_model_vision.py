@@ -62,6 +62,8 @@ def test_lite0_loads_every_tensor_of_the_published_state_dict(lite0):
         ("tiny", {}, 100, (2, 64, 7, 7)),
         ("efficientnet_lite0", {"multi_scale": False}, 224, (2, 112, 14, 14)),
         ("efficientnet_lite0", {}, 240, (2, 432, 15, 15)),
+        ("efficientnet_lite0", {"fine": True}, 224, (2, 592, 14, 14)),
+        ("efficientnet_lite0", {"fine": True}, 200, (2, 592, 13, 13)),  # odd stride-8 map: padded, not cut
         ("resnet50", {}, 64, (2, 1024, 4, 4)),
     ],
 )
@@ -73,9 +75,23 @@ def test_feature_shapes(name, kwargs, size, expected):
     assert torch.isfinite(out).all()
 
 
-@pytest.mark.parametrize("name, size", [("tiny", 64), ("efficientnet_lite0", 96), ("resnet50", 64)])
-def test_scripted_equals_eager(name, size, tmp_path):
-    encoder = make_vision_encoder(name, pretrained=False)
+def test_fine_features_add_stride8_detail_after_the_usual_channels():
+    plain = make_vision_encoder("efficientnet_lite0", pretrained=False).eval()
+    fine = make_vision_encoder("efficientnet_lite0", pretrained=False, fine=True).eval()
+    fine.load_state_dict(plain.state_dict())  # same parameters: the stride-8 detail is read, not learned
+    images = _images(1, 96)
+    with torch.no_grad():
+        a, b = plain(images), fine(images)
+    assert torch.equal(b[:, :432], a)  # old channels first: a model grown with --set vision_fine=true
+    assert b[:, 432:].abs().sum() > 0
+    with pytest.raises(InputError, match="efficientnet_lite0 only"):
+        make_vision_encoder("tiny", fine=True)
+
+
+@pytest.mark.parametrize("name, kwargs, size", [("tiny", {}, 64), ("efficientnet_lite0", {}, 96),
+                                                ("efficientnet_lite0", {"fine": True}, 96), ("resnet50", {}, 64)])
+def test_scripted_equals_eager(name, kwargs, size, tmp_path):
+    encoder = make_vision_encoder(name, pretrained=False, **kwargs)
     path = tmp_path / "vision.pt"
     torch.jit.save(torch.jit.script(encoder), str(path))
     scripted = torch.jit.load(str(path))

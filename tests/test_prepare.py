@@ -66,3 +66,16 @@ def test_subsets_and_a_grown_set_reuse_cached_features(tmp_path, counted_model):
         np.testing.assert_array_equal(p.gt_all[i], full.gt_all[n // 3 + i])
     b = p.batch(np.arange(len(part)))
     assert b["patches"].shape[0] == len(part)
+
+
+def test_finer_features_get_their_own_cache_beside_the_plain_one(tmp_path):
+    reader = open_dataset(make_blocks_dataset(tmp_path / "data", scenes=2))
+    cache = tmp_path / "cache"
+    kw = dict(vision="efficientnet_lite0", vision_pretrained=False)
+    plain, fine = LGD(make_config("tiny", **kw)).eval(), LGD(make_config("tiny", vision_fine=True, **kw)).eval()
+    a = prepare(reader, plain, cache_dir=cache, show_progress=False)
+    b = prepare(reader, fine, cache_dir=cache, show_progress=False)
+    assert _features(a, 0).shape[0] == 432 and _features(b, 0).shape[0] == 592
+    assert len(list(cache.glob("features_*.paths.json"))) == 2  # neither replaces the other
+    again = prepare(reader, plain, cache_dir=cache, show_progress=False)
+    assert np.array_equal(_features(again, 0), _features(a, 0))

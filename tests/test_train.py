@@ -167,3 +167,29 @@ def test_grown_layers_start_as_the_identity():
     loss = grown.core.head.fuse(patches, tokens, mask)[1].pow(2).sum()
     loss.backward()
     assert grown.core.head.fusion[0].cross_attn.out_proj.weight.grad.abs().sum() > 0
+
+
+def test_added_feature_channels_start_at_zero_weight():
+    """--init M --set vision_fine=true: the stride-8 channels join the input projection with zero weights,
+    so the grown model fuses exactly as M did."""
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+    from lgdkit.train import grow_layers
+
+    torch.manual_seed(0)
+    kw = dict(vision="efficientnet_lite0", vision_pretrained=False, dropout=0.0)
+    start = LGD(make_config("tiny", **kw)).eval()
+    grown = LGD(make_config("tiny", vision_fine=True, **kw)).eval()
+    weights, added = grow_layers(grown, start)
+    assert added == ()
+    loaded = grown.load_state_dict(weights, strict=False)
+    assert not [k for k in loaded.missing_keys if not k.startswith("core.head.scorer.")]
+    images = grown.core.vision.preprocess(torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8))
+    tokens = torch.randn(2, 5, start.core.head.text_proj[0].in_features)
+    mask = torch.ones(2, 5, dtype=torch.bool)
+    with torch.no_grad():
+        a = start.core.head.fuse(start.core.vision(images), tokens, mask)
+        b = grown.core.head.fuse(grown.core.vision(images), tokens, mask)
+    assert grown.core.vision.out_channels == start.core.vision.out_channels + 160
+    for x, y in zip(a, b):
+        assert torch.allclose(x, y, atol=1e-6)

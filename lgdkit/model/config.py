@@ -38,6 +38,8 @@ class LGDConfig:
     """Backbone training: all (frozen; features can be cached) | partial | none."""
     vision_multi_scale: bool = True
     """EfficientNet: concatenate the stride-32 stage (upsampled) to the stride-16 features."""
+    vision_fine: bool = False
+    """EfficientNet: also the stride-8 stage, space-to-depth onto the stride-16 grid (+160 channels)."""
     text: str = "minilm"
     """Text encoder: minilm | none (the paper's 'LGD (no text)': no prompt, plain grasp detection)."""
     text_max_len: int = 32

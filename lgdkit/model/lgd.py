@@ -503,7 +503,8 @@ def build_encoders(cfg: LGDConfig, text_weights: Optional[str] = None):
     from lgdkit.model.vision import make_vision_encoder
 
     vision = make_vision_encoder(cfg.vision, pretrained=cfg.vision_pretrained, weights_path=cfg.vision_weights,
-                                 freeze=cfg.vision_freeze, multi_scale=cfg.vision_multi_scale)
+                                 freeze=cfg.vision_freeze, multi_scale=cfg.vision_multi_scale,
+                                 fine=cfg.vision_fine)
     if cfg.text == "none":
         return vision, NullTokenizer(), NullTextEncoder(1), 1
     if cfg.text != "minilm":

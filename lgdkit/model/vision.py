@@ -8,7 +8,8 @@ Three backbones, all plain torch and ``torch.jit.script``-able, behind one wrapp
   Lite0 whose parameter names are those of the published state dict; it pads like TensorFlow ("SAME",
   asymmetric), computed from the input size, so any input size works. Features: the end of the stride-16
   stage (112 channels), by default concatenated with the stride-32 stage (320 channels) upsampled to the
-  same grid, C = 432, since the deeper stage carries more semantics.
+  same grid, C = 432, since the deeper stage carries more semantics; optionally (``fine``) also the stride-8
+  stage folded onto that grid by space-to-depth (C = 592), for the detail of thin objects.
 - ``resnet50``: ResNet-50 (v1.5: stride on the 3x3 convolution) up to ``layer3`` (stride 16, 1024 channels),
   random init or a local state-dict file with torchvision's parameter names (no torchvision needed).
 - ``tiny``: four stride-2 conv layers, C = 64, for fast tests.
@@ -115,19 +116,25 @@ _LITE0_DROP_CONNECT = 0.2
 
 
 class EfficientNetLite0Features(nn.Module):
-    """EfficientNet-Lite0 trunk: stride-16 features (112 ch), optionally + upsampled stride-32 (320 ch).
+    """EfficientNet-Lite0 trunk: stride-16 features (112 ch), optionally + upsampled stride-32 (320 ch), and
+    optionally + the stride-8 stage (40 ch) folded onto the stride-16 grid by space-to-depth (each 2 x 2 block
+    of stride-8 cells becomes one cell's 160 channels): the finer detail of thin objects at the same token
+    count.
 
     Parameter names follow the published state dict (``_conv_stem``, ``_bn0``, ``_blocks.N...``), so it loads
     as is; the classifier head (``_conv_head``, ``_bn1``, ``_fc``) is not built.
     """
 
     multi_scale: bool
+    fine: bool
+    stride8_index: int
     stride16_index: int
     out_channels: int
 
-    def __init__(self, multi_scale: bool = True):
+    def __init__(self, multi_scale: bool = True, fine: bool = False):
         super().__init__()
         self.multi_scale = multi_scale
+        self.fine = fine
         self._conv_stem = SamePadConv2d(3, 32, 3, stride=2, bias=False)
         self._bn0 = _bn(32)
         stages = _LITE0_STAGES if multi_scale else _LITE0_STAGES[:5]
@@ -140,22 +147,32 @@ class EfficientNetLite0Features(nn.Module):
                 blocks.append(
                     MBConvBlock(c_in if r == 0 else c_out, c_out, kernel, stride if r == 0 else 1, expand, rate)
                 )
+            if c_out == 40:
+                self.stride8_index = len(blocks) - 1
             if c_out == 112:
                 self.stride16_index = len(blocks) - 1
         self._blocks = nn.ModuleList(blocks)
-        self.out_channels = 112 + 320 if multi_scale else 112
+        self.out_channels = (112 + 320 if multi_scale else 112) + (4 * 40 if fine else 0)
 
     def forward(self, x: Tensor) -> Tensor:
         x = F.relu6(self._bn0(self._conv_stem(x)))
+        stride8 = x
         stride16 = x
         for i, block in enumerate(self._blocks):
             x = block(x)
+            if i == self.stride8_index:
+                stride8 = x
             if i == self.stride16_index:
                 stride16 = x
-        if not self.multi_scale:
-            return stride16
-        coarse = F.interpolate(x, size=(stride16.shape[-2], stride16.shape[-1]), mode="bilinear", align_corners=False)
-        return torch.cat([stride16, coarse], dim=1)
+        gh, gw = stride16.shape[-2], stride16.shape[-1]
+        out = [stride16]
+        if self.multi_scale:
+            out.append(F.interpolate(x, size=(gh, gw), mode="bilinear", align_corners=False))
+        if self.fine:
+            # SAME padding: the stride-8 map is ceil(H/8) tall, so pad it to exactly twice the grid first
+            stride8 = F.pad(stride8, [0, 2 * gw - stride8.shape[-1], 0, 2 * gh - stride8.shape[-2]])
+            out.append(F.pixel_unshuffle(stride8, 2))
+        return torch.cat(out, dim=1)
 
     def trainable_groups(self) -> Tuple[List[nn.Module], List[nn.Module]]:
         """(early modules, late modules) for ``freeze="partial"``: up to stride 8 frozen, the rest trained."""
@@ -333,6 +350,7 @@ def make_vision_encoder(
     weights_path: Optional[str] = None,
     freeze: str = "all",
     multi_scale: bool = True,
+    fine: bool = False,
 ) -> VisionEncoder:
     """Build a vision encoder.
 
@@ -343,9 +361,12 @@ def make_vision_encoder(
         ``weights_only=True``), with the published parameter names; extra keys (classifier heads) are ignored.
     freeze: ``all`` (no gradients, eval mode), ``none``, ``partial`` (stem and early stages frozen).
     multi_scale: efficientnet_lite0 only: concatenate the upsampled stride-32 stage (C = 432, else 112).
+    fine: efficientnet_lite0 only: also the stride-8 stage by space-to-depth (C += 160).
     """
+    if fine and name != "efficientnet_lite0":
+        raise InputError(f"vision_fine (stride-8 detail) exists for efficientnet_lite0 only, not {name!r}.")
     if name == "efficientnet_lite0":
-        backbone: nn.Module = EfficientNetLite0Features(multi_scale=multi_scale)
+        backbone: nn.Module = EfficientNetLite0Features(multi_scale=multi_scale, fine=fine)
         if pretrained or weights_path is not None:
             path = Path(weights_path) if weights_path is not None else lite0_weights_file()
             _load_backbone_weights(backbone, path, ignore_prefixes=("_conv_head.", "_bn1.", "_fc.", "_blocks."))

@@ -34,9 +34,17 @@ $L data generate data/train_all --scenes 15000 --seed 3000 --split base --distra
 $L train --data data/train_all --init runs/default_45k --out runs/distr_all --batch-size 64 --lr 3e-4 --warmup-steps 200 \
     --max-steps 3000 --ckpt-every 250 --val-data data/val --val-every 1000 --threads 2 \
     $([ -f runs/distr_all/checkpoint/config.json ] && echo --resume)
+# the stride-8 stage's detail joins the image features (vision_fine; its input weights start at zero, so the
+# model starts as stage 6), 3,000 steps on the same scenes (their images are encoded again: new features)
+$L train --data data/train_all --init runs/distr_all --set vision_fine=true --out runs/fine --batch-size 64 --lr 3e-4 \
+    --warmup-steps 200 --max-steps 3000 --ckpt-every 250 --val-data data/val --val-every 1000 --threads 2 \
+    $([ -f runs/fine/checkpoint/config.json ] && echo --resume)
 # the learned ranking, on that model's own samples (everything else frozen)
-$L train --data data/train_all --init runs/distr_all --stage scorer --set samples=32 --out runs/distr_all_scorer \
+$L train --data data/train_all --init runs/fine --stage scorer --set samples=32 --out runs/fine_scorer \
     --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/val --val-every 200 --ckpt-every 200 --threads 2 \
-    $([ -f runs/distr_all_scorer/checkpoint/config.json ] && echo --resume)
-$L eval --model runs/distr_all_scorer --data data/test --json | tee runs/default_eval.json
-.venv/bin/python -m lgdkit.model.io runs/distr_all_scorer lgdkit/assets/default 32   # fp16, default K = 32
+    $([ -f runs/fine_scorer/checkpoint/config.json ] && echo --resume)
+# a larger selection set (7,333 samples) than data/val: the shipped model was chosen on it (docs/benchmarks.md §4)
+$L data generate data/val2 --scenes 2500 --seed 4000 --split all --workers 2
+$L eval --model runs/fine_scorer --data data/val2 --json | tee runs/default_eval_val2.json
+$L eval --model runs/fine_scorer --data data/test --json | tee runs/default_eval.json
+.venv/bin/python -m lgdkit.model.io runs/fine_scorer lgdkit/assets/default 32   # fp16, default K = 32

@@ -183,6 +183,12 @@ def train(opts: TrainOptions) -> dict:
 
         start = load_model(opts.init, text_weights=opts.text_weights)
         weights, grown = grow_layers(model, start)
+        own = model.state_dict()
+        misfit = sorted(k for k, v in weights.items() if k in own and own[k].shape != v.shape)
+        if misfit:  # e.g. --set d_model=..., or fewer feature channels than the init model
+            k = misfit[0]
+            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config ({k} is "
+                             f"{tuple(weights[k].shape)} there, {tuple(own[k].shape)} here).")
         loaded = model.load_state_dict(weights, strict=False)
         fresh = {k for k in loaded.missing_keys if not k.startswith(("core.head.scorer.", *grown))}
         fresh |= set(loaded.unexpected_keys)  # e.g. fewer layers than the init model: nothing is dropped silently

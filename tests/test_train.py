@@ -122,6 +122,9 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
     with pytest.raises(InputError, match="do not fit"):  # fewer layers than the init model: nothing dropped
         train(_opts(blocks, tmp_path / "z", max_steps=2, init=str(tmp_path / "base"),
                     model_overrides={"fusion_layers": 0}))
+    with pytest.raises(InputError, match=r"do not fit.*\(64,\) there, \(32,\) here"):  # other sizes: one clear line
+        train(_opts(blocks, tmp_path / "w", max_steps=2, init=str(tmp_path / "base"),
+                    model_overrides={"d_model": 32}))
     grown = train(_opts(blocks, tmp_path / "g", max_steps=2, init=str(tmp_path / "base"),
                         model_overrides={"fusion_layers": 2}))
     assert grown["step"] == 2

@@ -183,17 +183,16 @@ def train(opts: TrainOptions) -> dict:
 
         start = load_model(opts.init, text_weights=opts.text_weights)
         weights, grown = grow_layers(model, start)
+        # every init tensor must land somewhere, in its shape, and only the grown layers and the scorer start
+        # fresh (e.g. --set d_model=..., or fewer layers or feature channels than the init model: refused)
         own = model.state_dict()
-        misfit = sorted(k for k, v in weights.items() if k in own and own[k].shape != v.shape)
-        if misfit:  # e.g. --set d_model=..., or fewer feature channels than the init model
-            k = misfit[0]
-            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config ({k} is "
-                             f"{tuple(weights[k].shape)} there, {tuple(own[k].shape)} here).")
-        loaded = model.load_state_dict(weights, strict=False)
-        fresh = {k for k in loaded.missing_keys if not k.startswith(("core.head.scorer.", *grown))}
-        fresh |= set(loaded.unexpected_keys)  # e.g. fewer layers than the init model: nothing is dropped silently
-        if fresh:
-            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config (e.g. {min(fresh)}).")
+        misfit = [f"{k} is {tuple(v.shape)} there, {tuple(own[k].shape)} here"
+                  for k, v in sorted(weights.items()) if k in own and own[k].shape != v.shape]
+        misfit += sorted(k for k in weights if k not in own)
+        misfit += sorted(k for k in own if k not in weights and not k.startswith(("core.head.scorer.", *grown)))
+        if misfit:
+            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config (e.g. {misfit[0]}).")
+        model.load_state_dict(weights, strict=False)
         del start
     model.stage = opts.stage
     if opts.stage == "scorer":  # everything frozen but the learned ranking

@@ -43,7 +43,11 @@ class SynthConfig:
     prompt uses a held-out template (for language-generalisation evaluation; trainers skip those);
     min_grasps: prompts with fewer positive labels are dropped; min_part_px: smallest visible target part;
     jaw_m, margin_m, max_open_m: the gripper, converted to pixels at the target's depth;
-    category_split: {"base": [...], "new": [...]} (default: the library's fixed 70/30 split).
+    category_split: {"base": [...], "new": [...]} (default: the library's fixed 70/30 split, with the asset
+    library's categories in their own split); assets: root of a mesh asset library
+    (``lgdkit.scene.assets``, "" = procedural objects only); asset_prob: the chance that an object of a
+    category both libraries have is a mesh asset (asset-only categories always are); max_tilt_deg: the
+    camera's largest tilt from straight down (oblique views show bottles and cans as people see them).
     """
 
     size: int = 224
@@ -60,6 +64,9 @@ class SynthConfig:
     margin_m: float = 0.008
     max_open_m: float = 0.085
     category_split: dict = field(default_factory=dict)
+    assets: str = ""
+    asset_prob: float = 0.5
+    max_tilt_deg: float = 25.0
 
 
 def _make_client():
@@ -83,21 +90,25 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     "samples": [dict]}``; deterministic for (seed, index, cfg). With ``keep`` the scene stays built in
     ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``.
     """
-    from lgdkit.scene import CATEGORIES, build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
+    from lgdkit.scene import build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
+    from lgdkit.scene.assets import load_assets, object_parts, scene_categories
     from lgdkit.scene.camera import apply_looks
     from lgdkit.scene.grasps import label_grasps
 
     rng = np.random.default_rng([seed, index])
+    assets = load_assets(cfg.assets) if cfg.assets else None
+    library = scene_categories(assets)
     split_of = {c: s for s, cats in cfg.category_split.items() for c in cats}
-    targets = [c for c in CATEGORIES if cfg.split == "all" or split_of.get(c) == cfg.split]
+    targets = [c for c in library if cfg.split == "all" or split_of.get(c) == cfg.split]
     restricted = cfg.split == "base" and cfg.distractors == "split"
-    pool = targets if restricted else list(CATEGORIES)
+    pool = targets if restricted else list(library)
     client.resetSimulation()
     spec = sample_scene_spec(rng, tuple(cfg.n_objects), cfg.style, categories=pool,
-                             require_one_of=targets if cfg.split != "all" and not restricted else None)
+                             require_one_of=targets if cfg.split != "all" and not restricted else None,
+                             assets=assets, asset_prob=cfg.asset_prob)
     built = build_scene(client, spec)
     settle(client, built)
-    camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z)
+    camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z, max_tilt_deg=cfg.max_tilt_deg)
     rgb, depth, seg = render(client, camera, built)
     rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
 
@@ -108,24 +119,25 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     for o in spec.objects:
         if o.category not in targets:
             continue
-        cat = CATEGORIES[o.category]
-        if len(cat.parts) > 1 and rng.random() < cfg.part_prompt_prob:
-            candidates.append((o, int(rng.integers(len(cat.parts))), "part"))
+        parts = object_parts(o, library)
+        if len(parts) > 1 and rng.random() < cfg.part_prompt_prob:
+            candidates.append((o, int(rng.integers(len(parts))), "part"))
         else:
-            candidates.append((o, cat.grasp_part_index, "object"))
+            # A mesh asset is one part: object-level prompts target all of it.
+            candidates.append((o, library[o.category].grasp_part_index if o.asset is None else 0, "object"))
     order = rng.permutation(len(candidates))
     samples = []
     for k in order:
         if len(samples) >= cfg.prompts_per_scene:
             break
         o, part_idx, level = candidates[k]
-        cat = CATEGORIES[o.category]
+        parts = object_parts(o, library)
         obj_mask = obj_of_px == o.id
         part_mask = obj_mask & (part_of_px == part_idx)
         if part_mask.sum() < cfg.min_part_px:
             continue
         heldout = rng.random() < cfg.heldout_prob
-        prompt = make_prompt(rng, spec, o.id, cat.parts[part_idx] if level == "part" else None,
+        prompt = make_prompt(rng, spec, o.id, parts[part_idx] if level == "part" else None,
                              "heldout" if heldout else "train")
         if prompt is None:
             continue
@@ -137,7 +149,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
         samples.append({
             "id": f"{index:07d}_{len(samples):02d}",
             "prompt": text,
-            "target": {"object_id": o.id, "category": o.category, "color": o.color, "part": cat.parts[part_idx]},
+            "target": {"object_id": o.id, "category": o.category, "color": o.color, "part": parts[part_idx]},
             "split": split_of.get(o.category, "base"),
             "grasps": labels.grasps,
             "template": template,
@@ -146,8 +158,8 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
         })
     objects = [{
         "id": o.id, "category": o.category, "color": o.color, "size_word": o.size_word,
-        "parts": list(CATEGORIES[o.category].parts), "pose": built.object_pose(client, o.id),
-        "accent_color": o.accent_color, "scale": round(o.scale, 4),
+        "parts": list(object_parts(o, library)), "pose": built.object_pose(client, o.id),
+        "accent_color": o.accent_color, "scale": round(o.scale, 4), **({"asset": o.asset} if o.asset else {}),
     } for o in spec.objects]
     scene = {
         "scene_id": f"{index:07d}",
@@ -223,7 +235,16 @@ def _info(seed: int, cfg: SynthConfig) -> dict:
 
     c = asdict(cfg)
     split = c.pop("category_split")
-    return {
+    extra = {}
+    if cfg.assets:
+        import hashlib
+
+        from lgdkit.scene.assets import INDEX_FILE
+
+        # The library's index pins its content: resuming with another library's meshes is refused.
+        index = (Path(cfg.assets) / INDEX_FILE).read_bytes()
+        extra["assets_sha256"] = hashlib.sha256(index).hexdigest()
+    return {**extra,
         "generator_version": GENERATOR_VERSION, "format": "native", "seed": int(seed), "image_size": cfg.size,
         "style": cfg.style, "split": cfg.split, "category_split": split,
         "heldout_templates": sorted(HELDOUT_TEMPLATES), "templates": {**TEMPLATES, **HELDOUT_TEMPLATES},
@@ -255,18 +276,21 @@ def _fill_new_settings(out_dir) -> None:
 
 def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, workers: int = 1,
                      split: str = "all", style: str = "randomized", progress: bool = True,
-                     config: SynthConfig | None = None, distractors: str | None = None) -> dict:
+                     config: SynthConfig | None = None, distractors: str | None = None,
+                     assets: str | None = None, asset_prob: float | None = None,
+                     max_tilt_deg: float | None = None) -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
     settings skips committed scenes (and a larger ``scenes`` extends the dataset). ``config`` overrides
-    the defaults of ``SynthConfig`` (its size/style/split, and distractors if given, are replaced by the
-    arguments). Returns a summary:
+    the defaults of ``SynthConfig`` (its size/style/split, and distractors, assets and asset_prob if given,
+    are replaced by the arguments). Returns a summary:
     scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
     """
     from lgdkit.data.native import NativeWriter
     from lgdkit.logutil import progress as progress_bar
-    from lgdkit.scene import CATEGORIES, STYLES, default_split
+    from lgdkit.scene import STYLES
+    from lgdkit.scene.assets import category_split, load_assets, scene_categories
 
     if split not in SPLIT_CHOICES:
         raise InputError(f"Unknown split {split!r}; use one of {', '.join(SPLIT_CHOICES)}.")
@@ -276,12 +300,23 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
         raise InputError("Need scenes >= 0, workers >= 1 and an image size of at least 32 pixels.")
     cfg = config or SynthConfig()
     cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split,
-                         **({"distractors": distractors} if distractors is not None else {})})
+                         **({"distractors": distractors} if distractors is not None else {}),
+                         **({"assets": assets} if assets is not None else {}),
+                         **({"asset_prob": asset_prob} if asset_prob is not None else {}),
+                         **({"max_tilt_deg": max_tilt_deg} if max_tilt_deg is not None else {})})
     if cfg.distractors not in DISTRACTOR_CHOICES:
         raise InputError(f"Unknown distractors {cfg.distractors!r}; use one of {', '.join(DISTRACTOR_CHOICES)}.")
+    if not 0.0 <= cfg.asset_prob <= 1.0:
+        raise InputError(f"asset_prob must be between 0 and 1, got {cfg.asset_prob}.")
+    if not 0.0 <= cfg.max_tilt_deg <= 60.0:
+        raise InputError(f"max_tilt_deg must be between 0 and 60 degrees, got {cfg.max_tilt_deg}.")
+    assets = None
+    if cfg.assets:
+        cfg.assets = str(Path(cfg.assets).expanduser().absolute())
+        assets = load_assets(cfg.assets)
     if not cfg.category_split:
-        cfg.category_split = default_split()
-    unknown = sorted({c for cats in cfg.category_split.values() for c in cats} - set(CATEGORIES))
+        cfg.category_split = category_split(assets)
+    unknown = sorted({c for cats in cfg.category_split.values() for c in cats} - set(scene_categories(assets)))
     if unknown or set(cfg.category_split) != {"base", "new"}:
         raise InputError(f"category_split must map 'base' and 'new' to known categories (unknown: {unknown}).")
     if split != "all" and not cfg.category_split[split]:

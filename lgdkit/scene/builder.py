@@ -46,7 +46,8 @@ class ObjectSpec:
     xy_m, yaw_rad: spawn pose on the table; texture: object texture name (grey tone) or None;
     size_word: "small"/"large" when that word distinguishes it from another instance of its category, else None;
     spawn_z_m: extra spawn height of the object's bottom above the table (set when it is dropped onto another
-    object, which it then partly occludes), else 0.
+    object, which it then partly occludes), else 0; asset: id of a mesh asset of the scene's asset library
+    (``lgdkit.scene.assets``; its look and shape replace the procedural ones, ``color`` is its own) or None.
     """
 
     id: int
@@ -60,6 +61,7 @@ class ObjectSpec:
     texture: str | None = None
     size_word: str | None = None
     spawn_z_m: float = 0.0
+    asset: str | None = None
 
 
 @dataclass
@@ -114,6 +116,8 @@ class SceneSpec:
     background_texture: str | None = None
     light: LightSpec = field(default_factory=LightSpec)
     looks: LooksSpec = field(default_factory=LooksSpec)
+    assets: str | None = None
+    """Root of the asset library its objects' ``asset`` ids refer to (None: procedural objects only)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -129,6 +133,7 @@ class SceneSpec:
             light=LightSpec(**{**d["light"], "direction": tuple(d["light"]["direction"]),
                                "color": tuple(d["light"]["color"])}),
             looks=LooksSpec(**d["looks"]),
+            assets=d.get("assets"),
         )
 
     def object(self, object_id: int) -> ObjectSpec:
@@ -202,6 +207,8 @@ def sample_scene_spec(
     require_one_of: Sequence[str] | None = None,
     pair_prob: float = 0.6,
     stack_prob: float = 0.25,
+    assets=None,
+    asset_prob: float = 0.5,
 ) -> SceneSpec:
     """Sample a scene: ``n_objects`` (inclusive range) from ``categories`` (default all), placed without overlap.
 
@@ -209,11 +216,17 @@ def sample_scene_spec(
     clearly different size), so prompts must use colour/size words. With probability ``stack_prob`` one more
     small object is dropped onto another (occlusion). ``require_one_of``: at least one object
     is of one of these categories (the generator uses it to guarantee a target of the requested split).
+    ``assets`` (an ``AssetLibrary``): its categories join the pool, and an object of a category that has
+    assets is one of them (with probability ``asset_prob`` where the procedural library has the category
+    too). Without ``assets`` the rng draws are exactly those of a library without assets.
     """
+    from lgdkit.scene.assets import scene_categories
+
     if style not in STYLES:
         raise InputError(f"Unknown scene style {style!r}; use one of {', '.join(STYLES)}.")
-    pool = list(categories) if categories is not None else list(CATEGORIES)
-    unknown = [c for c in pool if c not in CATEGORIES]
+    library = scene_categories(assets)
+    pool = list(categories) if categories is not None else list(library)
+    unknown = [c for c in pool if c not in library]
     if unknown or not pool:
         raise InputError(f"Unknown or empty category list: {unknown or pool}.")
     n = int(rng.integers(n_objects[0], n_objects[1] + 1))
@@ -241,8 +254,15 @@ def sample_scene_spec(
     placed: list[tuple] = []  # footprint rectangles (centre, yaw, half sizes) of the objects placed so far
     for cat, scale, col in zip(cats, scales, cols):
         seed = int(rng.integers(2**31))
-        spec = CATEGORIES[cat]
-        if spec.mesh:
+        spec = library[cat]
+        asset = None
+        if assets is not None and cat in assets.by_category and (cat not in CATEGORIES or rng.random() < asset_prob):
+            group = assets.by_category[cat]
+            asset = group[int(rng.integers(len(group)))]
+            col = asset.color
+        if asset is not None:
+            half = tuple(h * scale for h in asset.half_xy_m)
+        elif spec.mesh:
             half = tuple(h * scale for h in spec.mesh_half_xy_m)
         else:
             half = footprint_half_xy(make_parts(cat, seed, scale))
@@ -256,16 +276,19 @@ def sample_scene_spec(
             continue  # no room: the scene gets fewer objects
         placed.append((xy, yaw, half))
         accent = None
-        if len(spec.parts) > 1 and spec.mesh is None and rng.random() < 0.35:
+        if asset is None and len(spec.parts) > 1 and spec.mesh is None and rng.random() < 0.35:
             accent = str(rng.choice([c for c in ACCENT_COLORS if c != col]))
-        texture = sample_texture_name(rng, "grey", allow_data=False) if randomized and rng.random() < 0.6 else None
+        texture = None
+        if asset is None and randomized and rng.random() < 0.6:
+            texture = sample_texture_name(rng, "grey", allow_data=False)
         objects.append(ObjectSpec(
             id=len(objects), category=cat, color=col, scale=scale, shape_seed=seed,
             xy_m=(float(xy[0]), float(xy[1])), yaw_rad=yaw,
-            accent_color=accent, texture=texture,
+            accent_color=accent, texture=texture, asset=asset.id if asset is not None else None,
         ))
     stackable = [c for c in STACKABLE if c in pool]
-    under = [o for o in objects if CATEGORIES[o.category].mesh is None and not CATEGORIES[o.category].lying]
+    under = [o for o in objects if o.asset is None and library[o.category].mesh is None
+             and not library[o.category].lying]
     if stackable and under and len(objects) < n_objects[1] and rng.random() < stack_prob:
         base = under[int(rng.integers(len(under)))]
         cat = str(rng.choice(stackable))
@@ -293,10 +316,17 @@ def sample_scene_spec(
         )
         bg_rgb = tuple(float(c) for c in rng.uniform(0.1, 0.9, size=3))
         bg_tex = sample_texture_name(rng, "color") if rng.random() < 0.7 else None
+        if assets is not None and assets.surfaces:
+            # Photographic wood, stone and fabric from the asset library for most tables and floors.
+            if rng.random() < 0.8:
+                table.texture = "asset/" + assets.surfaces[int(rng.integers(len(assets.surfaces)))]
+            if rng.random() < 0.7:
+                bg_tex = "asset/" + assets.surfaces[int(rng.integers(len(assets.surfaces)))]
     else:
         table, bg_rgb, bg_tex = TableSpec(), (0.35, 0.35, 0.35), None
     return SceneSpec(style=style, objects=objects, table=table, background_rgb=bg_rgb,
-                     background_texture=bg_tex, light=light, looks=looks)
+                     background_texture=bg_tex, light=light, looks=looks,
+                     assets=str(assets.root) if assets is not None else None)
 
 
 @dataclass
@@ -345,14 +375,31 @@ def _shape_arrays(client, prims, rgba):
     return col, vis
 
 
-def _static_box(client, half, pos, rgb, texture):
+def _static_box(client, half, pos, rgb, texture, assets_root=None):
     import pybullet as p
 
     col = client.createCollisionShape(p.GEOM_BOX, halfExtents=half)
     vis = client.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*rgb, 1.0])
     body = client.createMultiBody(0.0, col, vis, pos)
     if texture:
-        client.changeVisualShape(body, -1, textureUniqueId=load_texture(client, texture), rgbaColor=[1, 1, 1, 1])
+        client.changeVisualShape(body, -1, textureUniqueId=load_texture(client, texture, assets_root),
+                                 rgbaColor=[1, 1, 1, 1])
+    return body
+
+
+def _build_asset(client, asset, o: ObjectSpec, top_z: float) -> int:
+    """A mesh asset as one rigid body (one link: part 0), its own texture, resting on the table."""
+    import pybullet as p
+
+    s = [o.scale] * 3
+    col = client.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision), meshScale=s)
+    vis = client.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual), meshScale=s)
+    z = top_z + asset.size_m[2] * o.scale / 2.0 + DROP_HEIGHT_M + o.spawn_z_m
+    body = client.createMultiBody(max(asset.mass_kg * o.scale**3, MIN_PART_MASS_KG), col, vis,
+                                  [o.xy_m[0], o.xy_m[1], z], rpy_to_quat((0.0, 0.0, o.yaw_rad)))
+    client.changeVisualShape(body, -1, textureUniqueId=client.loadTexture(str(asset.texture)),
+                             rgbaColor=[1, 1, 1, 1])
+    client.changeDynamics(body, -1, lateralFriction=asset.friction, rollingFriction=0.001, spinningFriction=0.002)
     return body
 
 
@@ -366,13 +413,24 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
 
     client.setGravity(0, 0, -9.81)
     t = spec.table
-    table = _static_box(client, [t.half_x_m, t.half_y_m, 0.02], [0, 0, t.top_z - 0.02], t.rgb, t.texture)
+    table = _static_box(client, [t.half_x_m, t.half_y_m, 0.02], [0, 0, t.top_z - 0.02], t.rgb, t.texture,
+                        spec.assets)
     client.changeDynamics(table, -1, lateralFriction=0.9, rollingFriction=0.001, spinningFriction=0.001)
     floor = _static_box(client, [2.0, 2.0, 0.01], [0, 0, t.top_z - 0.76], spec.background_rgb,
-                        spec.background_texture)
+                        spec.background_texture, spec.assets)
+    from lgdkit.scene.assets import load_assets, scene_categories
+
+    library = load_assets(spec.assets) if spec.assets else None
+    categories = scene_categories(library)
     body_of: dict[int, int] = {}
     for o in spec.objects:
-        cat = CATEGORIES[o.category]
+        cat = categories[o.category]
+        if o.asset is not None:
+            if library is None or o.asset not in library.by_id:
+                raise InputError(f"scene object {o.id} names asset {o.asset!r}, which its asset library "
+                                 f"({spec.assets}) does not hold.")
+            body_of[o.id] = _build_asset(client, library.by_id[o.asset], o, t.top_z)
+            continue
         main = colors.rgba(o.color)
         accent = colors.rgba(o.accent_color) if o.accent_color else main
         tex = load_texture(client, o.texture) if o.texture else -1

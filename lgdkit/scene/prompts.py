@@ -14,9 +14,9 @@ from typing import Sequence
 
 import numpy as np
 
+from lgdkit.scene.assets import spec_categories
 from lgdkit.scene.builder import SceneSpec
 from lgdkit.scene.colors import COLOR_NAMES
-from lgdkit.scene.objects import CATEGORIES
 
 SIZE_WORDS = ("small", "large")
 
@@ -66,7 +66,7 @@ def _matches(obj, color: str | None, size: str | None) -> bool:
 def referring_expression(rng: np.random.Generator, spec: SceneSpec, target_object_id: int) -> str | None:
     """``[size] [colour] noun`` naming exactly one object of ``spec``, or None when none can."""
     target = spec.object(target_object_id)
-    noun = CATEGORIES[target.category].noun
+    noun = spec_categories(spec)[target.category].noun
     same = [o for o in spec.objects if o.category == target.category]
     if len(same) == 1:
         return f"{target.color} {noun}" if rng.random() < EXTRA_COLOR_PROB else noun
@@ -107,7 +107,7 @@ def resolve_reference(text: str, spec: SceneSpec, category: str) -> list[int]:
     An independent check of ``make_prompt``: a good prompt resolves to exactly one id.
     """
     words = set(re.findall(r"[a-z]+", text.lower()))
-    if not set(CATEGORIES[category].noun.split()) <= words:
+    if not set(spec_categories(spec)[category].noun.split()) <= words:
         return []
     colors = [c for c in COLOR_NAMES if c in words]
     sizes = [s for s in SIZE_WORDS if s in words]

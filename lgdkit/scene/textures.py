@@ -1,9 +1,11 @@
 """Procedural textures (numpy) and pybullet_data textures, named by strings so a scene spec stays JSON-able.
 
 A texture name is either ``"proc/<kind>/<tone>/<seed>"`` (generated here; ``tone`` = ``grey`` for coloured
-objects, where it only modulates brightness, or ``color`` for tables and backgrounds) or
-``"data/<path>"`` (a file inside ``pybullet_data``). ``texture_file`` turns a name into a PNG path, generating
-and caching procedural ones under ``texture_cache_dir()``; ``load_texture`` loads it into a client.
+objects, where it only modulates brightness, or ``color`` for tables and backgrounds),
+``"data/<path>"`` (a file inside ``pybullet_data``) or ``"asset/<file>"`` (a photographic surface of an
+asset library, ``<library>/surfaces/<file>``, resolved against the library root the caller names).
+``texture_file`` turns a name into a PNG path, generating and caching procedural ones under
+``texture_cache_dir()``; ``load_texture`` loads it into a client.
 """
 
 from __future__ import annotations
@@ -110,10 +112,19 @@ def sample_texture_name(rng: np.random.Generator, tone: str, allow_data: bool = 
     return f"proc/{kind}/{tone}/{int(rng.integers(PROC_SEEDS))}"
 
 
-def texture_file(name: str) -> Path:
+def texture_file(name: str, assets_root: str | None = None) -> Path:
     """PNG/JPG path for a texture name; procedural ones are generated once and cached (atomic write)."""
     import cv2
 
+    from lgdkit.errors import InputError
+
+    if name.startswith("asset/"):
+        if not assets_root:
+            raise InputError(f"texture {name!r} belongs to an asset library, and none is given.")
+        path = Path(assets_root) / "surfaces" / name[len("asset/"):]
+        if not path.is_file():
+            raise InputError(f"texture {path} is missing from the asset library (rebuild it).")
+        return path
     if name.startswith("data/"):
         # pybullet_data's images are up to 2048 px; loading those costs ~0.1 s each, so use a small copy.
         import pybullet_data
@@ -142,6 +153,6 @@ def _write_png(path: Path, bgr: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def load_texture(client, name: str) -> int:
+def load_texture(client, name: str, assets_root: str | None = None) -> int:
     """Load a texture into a pybullet client; returns its texture unique id."""
-    return int(client.loadTexture(str(texture_file(name))))
+    return int(client.loadTexture(str(texture_file(name, assets_root))))

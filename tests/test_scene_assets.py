@@ -1,0 +1,224 @@
+"""Mesh asset libraries (lgdkit.scene.assets, asset_import): import, checks, scenes with real objects."""
+
+import json
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from lgdkit.errors import DataFormatError, InputError
+from lgdkit.scene.assets import AssetLibrary, object_parts, scene_categories
+
+# A 2-material box: a white body (y up, 10 tall) with a red top face, in Sweet Home 3D's y-up convention.
+BOX_OBJ = """mtllib box.mtl
+v -1 0 -1
+v 1 0 -1
+v 1 10 -1
+v -1 10 -1
+v -1 0 1
+v 1 0 1
+v 1 10 1
+v -1 10 1
+usemtl white
+f 1 2 3 4
+f 5 6 7 8
+f 1 2 6 5
+f 2 3 7 6
+f 4 1 5 8
+usemtl red
+f 3 4 8 7
+"""
+BOX_MTL = "newmtl white\nKd 0.9 0.9 0.9\nnewmtl red\nKd 0.9 0.05 0.05\n"
+PROPS = """id=test
+id#1=Test#mug
+name#1=Coffee mug
+model#1=/test/mug/box.obj
+width#1=8
+depth#1=12
+height#1=10
+creator#1=Someone
+id#2=Test#stapler
+name#2=Stapler
+model#2=/test/stapler/box.obj
+width#2=3
+depth#2=12
+height#2=4
+id#3=Test#sofa
+name#3=Sofa
+model#3=/test/sofa/box.obj
+width#3=200
+depth#3=90
+height#3=80
+"""
+CUBE = "\n".join(f"v {x} {y} {z}" for x in (-.03, .03) for y in (-.02, .02) for z in (0, .05)) + """
+f 1 2 4 3
+f 5 7 8 6
+f 1 5 6 2
+f 3 4 8 7
+f 1 3 7 5
+f 2 6 8 4
+"""
+
+
+def _sources(tmp: Path) -> tuple[Path, Path]:
+    sh3d = tmp / "sh3d"
+    sh3d.mkdir()
+    wood = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (160, 160, 3), dtype=np.uint8))[1]
+    with zipfile.ZipFile(sh3d / "Test-CC-0.sh3f", "w") as z:
+        z.writestr("PluginFurnitureCatalog.properties", PROPS)
+        z.writestr("LICENSE.TXT", "This file is under the Creative Commons Zero (Public Domain) license")
+        for item in ("mug", "stapler", "sofa"):
+            z.writestr(f"test/{item}/box.obj", BOX_OBJ)
+            z.writestr(f"test/{item}/box.mtl", BOX_MTL)
+        z.writestr("test/mug/oak_wood.jpg", wood.tobytes())
+    ycb = tmp / "ycb"
+    banana = ycb / "YcbBanana"
+    banana.mkdir(parents=True)
+    tex = np.zeros((64, 64, 3), np.uint8)
+    tex[:] = (30, 200, 230)  # BGR yellow
+    cv2.imwrite(str(banana / "texture_map.png"), tex)
+    (banana / "textured.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd texture_map.png\n")
+    uv_cube = CUBE.replace("f 1 2 4 3", "vt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 4/3")
+    (banana / "textured.obj").write_text("mtllib textured.mtl\nusemtl m\n" + "\n".join(
+        ln if not ln.startswith("f ") or "/" in ln else "f " + " ".join(f"{i}/1" for i in ln.split()[1:])
+        for ln in uv_cube.splitlines()) + "\n")
+    (banana / "collision_vhacd.obj").write_text(CUBE)
+    pear = ycb / "YcbPear"  # visual mesh absent from the snapshot: the collision parts stand in
+    pear.mkdir()
+    (pear / "collision_vhacd.obj").write_text(CUBE)
+    return sh3d, ycb
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> Path:
+    from lgdkit.scene.asset_import import build_library
+
+    tmp = tmp_path_factory.mktemp("assets")
+    sh3d, ycb = _sources(tmp)
+    summary = build_library(tmp / "lib", sweethome3d=sh3d, ycb=ycb, progress=False)
+    assert summary["assets"] == 4  # the 2 m sofa is too large to grasp
+    return tmp / "lib"
+
+
+def test_import_normalises_units_up_axis_and_size(library):
+    lib = AssetLibrary(library)
+    mug = next(a for a in lib.assets if a.category == "mug")
+    # catalogue width (x) 8 cm, depth (y) 12 cm, height (z) 10 cm: the model's y-up height becomes z
+    assert np.allclose(mug.size_m, (0.08, 0.12, 0.10), atol=1e-3)
+    v = np.array([[float(x) for x in ln.split()[1:]] for ln in mug.visual.read_text().splitlines()
+                  if ln.startswith("v ")])
+    assert np.allclose((v.min(0) + v.max(0)) / 2, 0, atol=1e-6), "not centred on its bounding box"
+    # the red material is the top face (max z), the white the rest: two atlas cells, colour of the larger
+    atlas = cv2.imread(str(mug.texture))[:, :, ::-1].reshape(-1, 3)
+    assert len({tuple(c) for c in atlas if c.any()}) == 2
+    assert mug.color == "white"
+    assert mug.split == "base" and mug.noun == "mug"  # the procedural library's own split and noun
+    stapler = lib.categories["stapler"]
+    assert stapler.split == "new" and stapler.parts == ("body",)
+    banana = next(a for a in lib.assets if a.category == "banana")
+    assert banana.color == "yellow", "a single textured material keeps its texture's colour"
+    assert {a.category for a in lib.assets} == {"mug", "stapler", "banana", "pear"}
+    assert lib.surfaces, "the oak texture should become a table surface"
+    prov = json.loads((library / "surfaces.json").read_text())
+    assert all((library / p["licence_file"]).is_file() for p in prov.values())
+    assert all(a.licence and (library / "LICENSES").is_dir() for a in lib.assets)
+
+
+def test_library_errors_are_one_line(library, tmp_path):
+    with pytest.raises(InputError, match="not an asset library"):
+        AssetLibrary(tmp_path)
+    broken = tmp_path / "broken"
+    import shutil
+
+    shutil.copytree(library, broken)
+    doc = json.loads((broken / "assets.json").read_text())
+    (broken / "meshes" / doc["assets"][0]["id"] / "collision.obj").unlink()
+    with pytest.raises(DataFormatError, match="is incomplete"):
+        AssetLibrary(broken)
+    for field, value, msg in (("split", "new", "procedural library has it"), ("color", "mauve", "colour"),
+                              ("size_m", [0, 1, 1], "size_m"), ("id", "../x", "plain folder name")):
+        d = json.loads((library / "assets.json").read_text())
+        mug = next(a for a in d["assets"] if a["category"] == "mug")
+        mug[field] = value
+        bad = tmp_path / f"bad_{field}"
+        shutil.copytree(library, bad)
+        (bad / "assets.json").write_text(json.dumps(d))
+        with pytest.raises(DataFormatError, match=msg):
+            AssetLibrary(bad)
+
+
+def test_build_refuses_without_sources_or_onto_a_foreign_folder(tmp_path):
+    from lgdkit.scene.asset_import import build_library
+
+    with pytest.raises(InputError, match="at least one source"):
+        build_library(tmp_path / "x")
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="not an asset library"):
+        build_library(tmp_path / "foreign", ycb=tmp_path)
+
+
+def test_scenes_with_assets_build_render_and_prompt(library, tmp_path):
+    from lgdkit.data.native import NativeDataset
+    from lgdkit.data.synthetic import generate_dataset
+    from lgdkit.scene import SceneSpec
+    from lgdkit.scene.prompts import resolve_reference
+
+    out = tmp_path / "ds"
+    s = generate_dataset(out, 6, seed=1, progress=False, assets=str(library), asset_prob=1.0, max_tilt_deg=40)
+    assert s["scenes_written"] == 6
+    ds = NativeDataset(out)
+    ds.validate()
+    info = json.loads((out / "info.json").read_text())
+    assert info["config"]["assets"] == str(library) and len(info["assets_sha256"]) == 64
+    assert "stapler" in info["category_split"]["new"]
+    lib = AssetLibrary(library)
+    cats = scene_categories(lib)
+    n_asset = 0
+    for rec in ds.scenes.values():
+        spec = SceneSpec.from_dict(rec["spec"])
+        for o in spec.objects:
+            if o.asset:
+                n_asset += 1
+                assert o.color == lib.by_id[o.asset].color and object_parts(o, cats) == ("body",)
+    assert n_asset > 0
+    asset_targets = 0
+    for i in range(len(ds)):
+        sample = ds[i]
+        spec = SceneSpec.from_dict(ds.scenes[sample.scene_id]["spec"])
+        assert resolve_reference(sample.prompt, spec, sample.target.category) == [sample.target.object_id]
+        if spec.object(sample.target.object_id).asset:
+            asset_targets += 1
+            assert sample.target.part == "body"
+            mask = ds.target_mask(sample)
+            ix, iy = np.floor(sample.grasps[:, :2]).astype(int).T
+            assert mask[iy, ix].all()
+    assert asset_targets > 0
+    # the same seed and settings give the same dataset
+    again = tmp_path / "again"
+    generate_dataset(again, 6, seed=1, progress=False, assets=str(library), asset_prob=1.0, max_tilt_deg=40)
+    assert (out / "manifest.jsonl").read_bytes() == (again / "manifest.jsonl").read_bytes()
+
+
+def test_generate_checks_asset_settings(library, tmp_path):
+    from lgdkit.data.synthetic import generate_dataset
+
+    with pytest.raises(InputError, match="asset_prob"):
+        generate_dataset(tmp_path / "a", 1, progress=False, assets=str(library), asset_prob=1.5)
+    with pytest.raises(InputError, match="max_tilt_deg"):
+        generate_dataset(tmp_path / "b", 1, progress=False, max_tilt_deg=80)
+    with pytest.raises(InputError, match="not an asset library"):
+        generate_dataset(tmp_path / "c", 1, progress=False, assets=str(tmp_path))
+
+
+def test_cli_assets_check_and_build_errors(library, capsys):
+    from lgdkit.cli import main
+
+    assert main(["data", "assets", "check", str(library)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["assets"] == 4 and out["categories_per_split"]["new"] == 1
+    assert main(["data", "assets", "build", "/nonexistent/out"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "at least one source" in err[0]

@@ -2,7 +2,8 @@
 target and |Δθ| < 30° (mod π). Reported on base ("seen") and new ("unseen") categories and their harmonic
 mean H, plus two figures the paper does not report: the wrong-object rate (the top-1 centre lies on another
 object than the target, read from the scene segmentation: a language-grounding failure) and the success on
-held-out prompt templates (language generalisation). ``evaluate`` is ``lgdkit eval``.
+held-out prompt templates (language generalisation), and top-1 / any-of-K success per source (the public
+dataset a sample came from, ``Sample.source``). ``evaluate`` is ``lgdkit eval``.
 """
 
 from __future__ import annotations
@@ -80,12 +81,18 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
     seg_cache: dict = {}
     res: dict = {"base": [], "new": [], "heldout": [], "wrong": [], "wrong_base": [], "wrong_new": [], "any": []}
     failures = dict.fromkeys(FAILURES, 0)
+    by_source: dict = {}  # source -> ([top-1 success], [some of the K succeeds])
     for i in range(len(prep)):
         s = reader[i]
         ok = grasp_success(top1[i, :5], prep.gt_all[i])
         split = "base" if s.split == "base" else "new"
         res[split].append(ok)
-        res["any"].append(bool(success_any(every[i], prep.gt_all[i]).any()))
+        any_ok = bool(success_any(every[i], prep.gt_all[i]).any())
+        res["any"].append(any_ok)
+        if s.source is not None:
+            top, anyk = by_source.setdefault(s.source, ([], []))
+            top.append(ok)
+            anyk.append(any_ok)
         if s.template is not None and s.template in heldout:
             res["heldout"].append(ok)
         hit = None
@@ -111,6 +118,8 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             "wrong_object_unseen": _rate(res["wrong_new"]), "heldout_templates": _rate(res["heldout"]),
             "n_heldout_templates": len(res["heldout"]), "any_of_k": _rate(res["any"]),
             "failures": {k: round(v / n, 4) for k, v in failures.items()},
+            "per_source": {name: {"n": len(top), "success": _rate(top), "any_of_k": _rate(anyk)}
+                           for name, (top, anyk) in sorted(by_source.items())},
             "steps": steps if sampler == "ddim" else model.cfg.T,
             "samples": samples, "sampler": sampler, "ms_per_query": round(1e3 * elapsed / max(1, len(prep)), 2)}
 

@@ -11,7 +11,9 @@ EPILOG = """\
 mean), success, n_seen, n_unseen, wrong_object_rate (top-1 centre on another object, from the segmentation)
 and its wrong_object_seen / wrong_object_unseen, heldout_templates, any_of_k (some of the K samples
 succeeds: the ranking's headroom), failures {wrong_object, no_object, angle, placement} (why the top-1
-failed, fractions of all samples: success + failures = 1), steps, samples, sampler, ms_per_query."""
+failed, fractions of all samples: success + failures = 1), per_source {source: {n, success, any_of_k}} (top-1
+and any-of-K success per public dataset a sample came from, from a prompts.json sidecar; {} when no sample
+names one), steps, samples, sampler, ms_per_query."""
 
 
 def register(sub, verb: str, help_text: str) -> None:
@@ -52,4 +54,6 @@ def run(args) -> int:
     f = res["failures"]
     print(f"  failures: another object {f['wrong_object']:.3f}, no object {f['no_object']:.3f}, angle "
           f"{f['angle']:.3f}, placement {f['placement']:.3f}; some of the K samples succeeds {_fmt(res['any_of_k'])}")
+    for name, r in res["per_source"].items():
+        print(f"  source {name}: top-1 {_fmt(r['success'])}, some of the K succeeds {_fmt(r['any_of_k'])} (n={r['n']})")
     return 0

@@ -2,7 +2,8 @@
 
 Layout: ``<root>/<folder>/pcdXXXXcpos.txt`` (positive rectangles: 4 lines "x y" per rectangle, one corner each,
 in the order of ``geometry.grasp_corners``), ``pcdXXXXr.png`` (640 x 480 RGB), ``pcdXXXXd.tiff`` (depth,
-optional). A rectangle with a NaN corner (they exist) is skipped. No language: prompt "" and split "base".
+optional). A rectangle with a NaN corner (they exist) is skipped. Split "base"; no language (prompt "") unless
+the root holds a ``prompts.json`` sidecar naming each image's object (``lgdkit.data.sidecar``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.sample import GraspFileReader, Sample, Target
+from lgdkit.data.sample import GraspFileReader, Sample
 from lgdkit.errors import DataFormatError
 
 GRASP_GLOBS = ("pcd*cpos.txt", "*/pcd*cpos.txt")
@@ -53,6 +54,6 @@ class CornellDataset(GraspFileReader):
         depth = path.with_name(stem + "d.tiff")
         if not image.is_file():
             raise DataFormatError(f"{image} is missing (the image of {path.name}).")
-        return Sample(id=stem, image=image, prompt="", target=Target(object_id=-1, category=""), split="base",
+        return Sample(id=stem, image=image, **self._language(i), split="base",
                       grasps=read_cornell_rectangles(path), depth=depth if depth.is_file() else None,
                       scene_id=stem)

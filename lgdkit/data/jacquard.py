@@ -2,7 +2,8 @@
 
 Layout: ``<root>/.../<name>_grasps.txt`` with lines ``x;y;theta_deg;w;h`` (1024 x 1024 pixels, theta clockwise
 on screen, see ``geometry.from_jacquard``), beside ``<name>_RGB.png``, ``<name>_perfect_depth.tiff`` and
-``<name>_mask.png`` (optional). No language: prompt "" and split "base"; the object mask is the target mask.
+``<name>_mask.png`` (optional). Split "base"; no language (prompt "") unless the root holds a ``prompts.json``
+sidecar naming each image's object (``lgdkit.data.sidecar``); the object mask is the target mask.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.sample import GraspFileReader, Sample, Target
+from lgdkit.data.sample import GraspFileReader, Sample
 from lgdkit.errors import DataFormatError
 
 GRASP_GLOBS = ("*_grasps.txt", "*/*_grasps.txt", "*/*/*_grasps.txt")
@@ -53,7 +54,7 @@ class JacquardDataset(GraspFileReader):
         mask = path.with_name(stem + "_mask.png")
         if not image.is_file():
             raise DataFormatError(f"{image} is missing (the image of {path.name}).")
-        return Sample(id=stem, image=image, prompt="", target=Target(object_id=-1, category=""), split="base",
+        return Sample(id=stem, image=image, **self._language(i), split="base",
                       grasps=read_jacquard_grasps(path), depth=depth if depth.is_file() else None,
                       scene_id=stem, extra={"mask": mask} if mask.is_file() else {})
 

@@ -44,6 +44,9 @@ class Sample:
     """Absolute path of the scene's 16-bit segmentation PNG (native format), if any."""
     template: str | None = None
     """Prompt template id (native format); held-out ones are listed in info.json."""
+    source: str | None = None
+    """The public dataset the sample came from (from a ``prompts.json`` sidecar); None where not given.
+    ``lgdkit eval`` reports success per source."""
     extra: dict = field(default_factory=dict)
     """Format-specific fields (e.g. a Grasp-Anything++ part-mask path under "mask")."""
 
@@ -97,7 +100,9 @@ class GraspFileReader(SampleReader):
     """A reader with one sample per grasp-label file below ``root`` (Cornell, Jacquard).
 
     Subclasses set ``grasp_globs`` (patterns relative to ``root``), ``grasp_suffix`` (the sample id is the
-    file name without it), ``files_described`` (for the "holds no ..." error) and implement ``__getitem__``.
+    file name without it), ``files_described`` (for the "holds no ..." error) and implement ``__getitem__``
+    with ``**self._language(i)`` for the prompt, target and source: from ``root/prompts.json`` when there is
+    one (``lgdkit.data.sidecar``; every sample must be named), else prompt "" and an unknown target.
     """
 
     grasp_globs: tuple[str, ...] = ()
@@ -113,12 +118,24 @@ class GraspFileReader(SampleReader):
         self._files = sorted({p for g in self.grasp_globs for p in self.root.glob(g)})
         if not self._files:
             raise DataFormatError(f"{self.root} holds no {self.files_described}.")
+        from lgdkit.data.sidecar import PromptSidecar
+
+        sidecar = PromptSidecar.find(self.root, default_source=self.format_name)
+        self._entries = None if sidecar is None else sidecar.entries([self.sample_id(i) for i in range(len(self))])
 
     def __len__(self) -> int:
         return len(self._files)
 
     def sample_id(self, i: int) -> str:
         return self._grasp_file(i)[1]
+
+    def _language(self, i: int) -> dict:
+        """``prompt``, ``target`` and ``source`` of sample ``i`` (keyword arguments of ``Sample``)."""
+        entry = None if self._entries is None else self._entries[self._check_index(i)]
+        if entry is None:
+            return {"prompt": "", "target": Target(object_id=-1, category=""), "source": None}
+        return {"prompt": entry.prompt, "target": Target(object_id=-1, category=entry.object),
+                "source": entry.source}
 
     def _grasp_file(self, i: int) -> tuple[Path, str]:
         """The grasp file of sample ``i`` and its id (the file name without ``grasp_suffix``)."""

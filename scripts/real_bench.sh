@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Rebuild the real-image development benchmark (docs/benchmarks.md, "Real images") where GitHub is reachable,
+# then measure the default model on it. Usage: scripts/real_bench.sh [OUT] (default /work/realbench).
+# REALBENCH_GIT_BASE replaces https://github.com (a directory of mirrors laid out <base>/<owner>/<name>);
+# REALBENCH_CACHE is where the sparse clones live. Outputs JSON under runs/realbench/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-/work/realbench}
+PY=.venv/bin/python
+L=.venv/bin/lgdkit
+$PY scripts/real_bench.py "$OUT" --cache "${REALBENCH_CACHE:-$HOME/.cache/lgdkit-realbench}" \
+    --git-base "${REALBENCH_GIT_BASE:-https://github.com}"
+mkdir -p runs/realbench
+for src in cornell jacquard; do
+    $L --quiet data validate "$OUT/$src" --format "$src"
+    $L --quiet eval --model default --data "$OUT/$src" --format "$src" --json > "runs/realbench/eval_$src.json"
+done

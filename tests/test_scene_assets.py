@@ -211,6 +211,20 @@ def test_generate_checks_asset_settings(library, tmp_path):
         generate_dataset(tmp_path / "b", 1, progress=False, max_tilt_deg=80)
     with pytest.raises(InputError, match="not an asset library"):
         generate_dataset(tmp_path / "c", 1, progress=False, assets=str(tmp_path))
+    for bad in ((0.5, 0.3), (0.05, 0.4), (0.3,)):
+        with pytest.raises(InputError, match="camera_dist_m"):
+            generate_dataset(tmp_path / "d", 1, progress=False, camera_dist_m=bad)
+
+
+def test_camera_distance_range_is_respected():
+    from lgdkit.scene.camera import sample_camera
+
+    for seed in range(20):
+        cam = sample_camera(np.random.default_rng(seed), 224, "randomized", dist_m=(0.3, 0.32), max_tilt_deg=45)
+        eye = cam.T_world_camera[:3, 3]
+        assert 0.3 - 0.05 <= np.linalg.norm(eye) <= 0.32 + 0.05  # the target jitters by at most 3 cm
+        tilt = np.degrees(np.arccos(-cam.T_world_camera[2, 2]))
+        assert tilt <= 45.0 + 1e-6
 
 
 def test_cli_assets_check_and_build_errors(library, capsys):

@@ -46,6 +46,8 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="chance that an object of a category both libraries have is a mesh asset (default 0.5)")
     g.add_argument("--max-tilt", type=float, default=None, metavar="DEG",
                    help="largest camera tilt from straight down, degrees (default 25; at most 60)")
+    g.add_argument("--camera-dist", type=float, nargs=2, default=None, metavar=("NEAR", "FAR"),
+                   help="range of the camera's distance to the table, metres (default 0.38 0.58)")
     g.set_defaults(func=run_generate)
 
     a = actions.add_parser("assets", help="build or check a mesh asset library (real objects for the scenes)",
@@ -103,7 +105,8 @@ def run_generate(args) -> int:
         raise NotAvailableError("'lgdkit data generate' is not built yet (issue 7).") from None
     summary = generate_dataset(args.out, args.scenes, seed=args.seed, size=args.size, workers=args.workers,
                                split=args.split, style=args.style, distractors=args.distractors,
-                               assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt)
+                               assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,
+                               camera_dist_m=args.camera_dist)
     print_json(summary)
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png")
     return 0

@@ -47,7 +47,8 @@ class SynthConfig:
     library's categories in their own split); assets: root of a mesh asset library
     (``lgdkit.scene.assets``, "" = procedural objects only); asset_prob: the chance that an object of a
     category both libraries have is a mesh asset (asset-only categories always are); max_tilt_deg: the
-    camera's largest tilt from straight down (oblique views show bottles and cans as people see them).
+    camera's largest tilt from straight down (oblique views show bottles and cans as people see them);
+    camera_dist_m: the range of the camera's distance to the table centre (closer: larger objects in the frame).
     """
 
     size: int = 224
@@ -67,6 +68,7 @@ class SynthConfig:
     assets: str = ""
     asset_prob: float = 0.5
     max_tilt_deg: float = 25.0
+    camera_dist_m: tuple = (0.38, 0.58)
 
 
 def _make_client():
@@ -108,7 +110,8 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
                              assets=assets, asset_prob=cfg.asset_prob)
     built = build_scene(client, spec)
     settle(client, built)
-    camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z, max_tilt_deg=cfg.max_tilt_deg)
+    camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z, max_tilt_deg=cfg.max_tilt_deg,
+                           dist_m=tuple(cfg.camera_dist_m))
     rgb, depth, seg = render(client, camera, built)
     rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
 
@@ -278,7 +281,7 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                      split: str = "all", style: str = "randomized", progress: bool = True,
                      config: SynthConfig | None = None, distractors: str | None = None,
                      assets: str | None = None, asset_prob: float | None = None,
-                     max_tilt_deg: float | None = None) -> dict:
+                     max_tilt_deg: float | None = None, camera_dist_m: tuple | None = None) -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
@@ -303,13 +306,18 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                          **({"distractors": distractors} if distractors is not None else {}),
                          **({"assets": assets} if assets is not None else {}),
                          **({"asset_prob": asset_prob} if asset_prob is not None else {}),
-                         **({"max_tilt_deg": max_tilt_deg} if max_tilt_deg is not None else {})})
+                         **({"max_tilt_deg": max_tilt_deg} if max_tilt_deg is not None else {}),
+                         **({"camera_dist_m": tuple(camera_dist_m)} if camera_dist_m is not None else {})})
     if cfg.distractors not in DISTRACTOR_CHOICES:
         raise InputError(f"Unknown distractors {cfg.distractors!r}; use one of {', '.join(DISTRACTOR_CHOICES)}.")
     if not 0.0 <= cfg.asset_prob <= 1.0:
         raise InputError(f"asset_prob must be between 0 and 1, got {cfg.asset_prob}.")
     if not 0.0 <= cfg.max_tilt_deg <= 60.0:
         raise InputError(f"max_tilt_deg must be between 0 and 60 degrees, got {cfg.max_tilt_deg}.")
+    dist = tuple(cfg.camera_dist_m)
+    if len(dist) != 2 or not 0.15 <= dist[0] <= dist[1] <= 1.5:
+        raise InputError(f"camera_dist_m must be (near, far) with 0.15 <= near <= far <= 1.5 m, got "
+                         f"{list(cfg.camera_dist_m)}.")
     assets = None
     if cfg.assets:
         cfg.assets = str(Path(cfg.assets).expanduser().absolute())

@@ -66,15 +66,16 @@ def look_at(eye, target, up_hint) -> np.ndarray:
 
 
 def sample_camera(rng: np.random.Generator, size: int | tuple[int, int] = 224, style: str = "randomized",
-                  table_top_z: float = 0.0, max_tilt_deg: float = 25.0) -> CameraSpec:
-    """A camera looking down at the workspace; ``randomized`` jitters height, tilt (0 to ``max_tilt_deg`` from
-    straight down), azimuth, roll and fov."""
+                  table_top_z: float = 0.0, max_tilt_deg: float = 25.0,
+                  dist_m: tuple[float, float] = (0.38, 0.58)) -> CameraSpec:
+    """A camera looking down at the workspace; ``randomized`` jitters distance to the table (``dist_m``), tilt
+    (0 to ``max_tilt_deg`` from straight down), azimuth, roll and fov."""
     w, h = (size, size) if isinstance(size, int) else size
     if style == "plain":
         dist, tilt, az, roll, fov = 0.48, 0.0, 0.0, 0.0, 50.0
         target = np.array([0.0, 0.0, table_top_z])
     else:
-        dist = rng.uniform(0.38, 0.58)
+        dist = rng.uniform(*dist_m)
         tilt = np.radians(rng.uniform(0.0, max_tilt_deg))
         az, roll = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)
         fov = rng.uniform(44.0, 56.0)

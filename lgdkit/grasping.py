@@ -30,6 +30,7 @@ import logging
 import re
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -327,32 +328,39 @@ class PromptTarget:
     part: str | None
 
 
-def parse_prompt(prompt: str) -> PromptTarget:
-    """The object category (longest noun match), colour, size and part words of a prompt."""
+def parse_prompt(prompt: str, categories: dict | None = None) -> PromptTarget:
+    """The object category (longest noun match), colour, size and part words of a prompt; ``categories``:
+    the scene library's (default: the procedural one; ``lgdkit.scene.assets.scene_categories``)."""
     from lgdkit.scene.colors import COLOR_NAMES
     from lgdkit.scene.objects import CATEGORIES
     from lgdkit.scene.prompts import SIZE_WORDS
 
+    cats = categories if categories is not None else CATEGORIES
+
     text = " " + " ".join(re.findall(r"[a-z]+", prompt.lower())) + " "
-    found = [(len(c.noun), name) for name, c in CATEGORIES.items() if f" {c.noun} " in text]
+    found = [(len(c.noun), name) for name, c in cats.items() if f" {c.noun} " in text]
     if not found:
-        nouns = ", ".join(sorted(c.noun for c in CATEGORIES.values()))
+        nouns = ", ".join(sorted(c.noun for c in cats.values()))
         raise InputError(f"The prompt names no object the simulation knows ({nouns}).")
     category = max(found)[1]
     words = set(text.split())
     colors = [c for c in COLOR_NAMES if c in words]
     sizes = [s for s in SIZE_WORDS if s in words]
-    parts = [p for p in CATEGORIES[category].parts if p.replace("_", " ") in text and p != category]
+    parts = [p for p in cats[category].parts if p.replace("_", " ") in text and p != category]
     return PromptTarget(category, colors[0] if colors else None, sizes[0] if sizes else None,
                         parts[0] if parts else None)
 
 
-def sample_trial_scene(rng: np.random.Generator, scene: str, prompt: str | None, style: str = "randomized"):
-    """(SceneSpec, prompt, target object id, part index) for one trial."""
+def sample_trial_scene(rng: np.random.Generator, scene: str, prompt: str | None, style: str = "randomized",
+                       assets=None):
+    """(SceneSpec, prompt, target object id, part index) for one trial; ``assets``: an ``AssetLibrary`` whose
+    real objects join the scenes (as in ``lgdkit data generate --assets``)."""
+    from lgdkit.scene.assets import grasp_part_index, scene_categories
     from lgdkit.scene.builder import assign_size_words, sample_scene_spec
     from lgdkit.scene.colors import COLOR_NAMES
-    from lgdkit.scene.objects import CATEGORIES
     from lgdkit.scene.prompts import make_prompt, resolve_reference
+
+    categories = scene_categories(assets)
 
     if scene not in SCENES:
         raise InputError(f"Unknown scene '{scene}' (single, cluttered).")
@@ -360,26 +368,27 @@ def sample_trial_scene(rng: np.random.Generator, scene: str, prompt: str | None,
     pair = 0.0 if scene == "single" else 1.0
     if prompt is None:
         for _ in range(100):
-            spec = sample_scene_spec(rng, n, style, pair_prob=pair)
+            spec = sample_scene_spec(rng, n, style, pair_prob=pair, assets=assets)
             if not spec.objects or (scene == "cluttered" and len(spec.objects) < 5):
                 continue
             ids = [o.id for o in spec.objects]
             target = int(ids[int(rng.integers(len(ids)))])
             made = make_prompt(rng, spec, target, None)
             if made is not None:
-                cat = CATEGORIES[spec.object(target).category]
-                return spec, made[0], target, cat.grasp_part_index
+                return spec, made[0], target, grasp_part_index(spec.object(target), categories)
         raise InputError("Could not draw an unambiguous prompt for this scene seed.")
-    want = parse_prompt(prompt)
-    cat = CATEGORIES[want.category]
-    part_index = cat.parts.index(want.part) if want.part else cat.grasp_part_index
+    want = parse_prompt(prompt, categories)
+    cat = categories[want.category]
     for _ in range(200):
-        spec = sample_scene_spec(rng, n, style, require_one_of=[want.category], pair_prob=pair)
+        spec = sample_scene_spec(rng, n, style, require_one_of=[want.category], pair_prob=pair, assets=assets)
         if not spec.objects or spec.objects[0].category != want.category:
             continue
         if scene == "cluttered" and len(spec.objects) < 5:
             continue
         target = spec.objects[0]
+        if target.asset is not None and (want.part or (want.color and want.color != target.color)):
+            continue  # a mesh asset is one part in its own colours: draw a procedural one (or another asset)
+        part_index = cat.parts.index(want.part) if want.part else grasp_part_index(target, categories)
         if want.color:
             target.color = want.color
             for o in spec.objects[1:]:
@@ -522,16 +531,17 @@ def in_full_view(obs, object_id: int, border_px: int = BORDER_PX) -> bool:
     return not np.any(obj & ~inner)
 
 
-def _setup_scene(robot, rng, scene: str, prompt: str | None):
+def _setup_scene(robot, rng, scene: str, prompt: str | None, assets=None):
     """Load a trial's scene; returns (spec, prompt, target id, part index, first observation).
 
     A drawn prompt (``prompt`` None) follows the data generator: a target whose part has no positive grasp
     label in the first view gets no prompt, and another object of the scene is tried (then another scene).
     Targets cut by the image border are never chosen (``in_full_view``), with or without a user's prompt.
     """
-    from lgdkit.scene.objects import CATEGORIES
+    from lgdkit.scene.assets import grasp_part_index, scene_categories
     from lgdkit.scene.prompts import make_prompt
 
+    categories = scene_categories(assets)
     world, prof = robot.world, robot.profile
     labeller = OracleDetector(stroke_m=prof.gripper.stroke_m, fallback=False)
 
@@ -540,7 +550,7 @@ def _setup_scene(robot, rng, scene: str, prompt: str | None):
         return len(labeller.detect(obs.rgb, "")) > 0
 
     for _ in range(20):
-        spec, text, target, part_index = sample_trial_scene(rng, scene, prompt)
+        spec, text, target, part_index = sample_trial_scene(rng, scene, prompt, assets=assets)
         world.load_scene(spec, _camera_for(prof, rng, spec))
         if target not in world.object_ids():
             continue
@@ -550,7 +560,7 @@ def _setup_scene(robot, rng, scene: str, prompt: str | None):
         if prompt is not None:
             continue  # the user's object is cut by the image border: another scene
         for other in world.object_ids():
-            part = CATEGORIES[spec.object(other).category].grasp_part_index
+            part = grasp_part_index(spec.object(other), categories)
             made = make_prompt(rng, spec, other, None) if other != target else None
             if made is not None and in_full_view(obs, other) and graspable(obs, other, part):
                 return spec, made[0], other, part, obs
@@ -558,7 +568,7 @@ def _setup_scene(robot, rng, scene: str, prompt: str | None):
 
 
 def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", prompt: str | None = None,
-              calib=None, recorder=None, frames: int = 1) -> TrialResult:
+              calib=None, recorder=None, frames: int = 1, assets=None) -> TrialResult:
     """One trial on a connected sim ``Robot`` (``create_robot("sim")``); see the module docstring.
 
     ``frames`` > 1: detect on that many frames and fuse them with ``lgdkit.tracking.GraspTracker``."""
@@ -568,7 +578,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
     timings: dict = {}
     rng = np.random.default_rng([seed, trial])
     t = time.perf_counter()
-    spec, text, target, part_index, obs = _setup_scene(robot, rng, scene, prompt)
+    spec, text, target, part_index, obs = _setup_scene(robot, rng, scene, prompt, assets)
     result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, None, timings=timings)
     source = obs.extras.get("T_base_camera_source", "backend")
     K, T_base_camera, dist = obs.K, obs.T_base_camera, None
@@ -696,7 +706,7 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
                trials: int = 1, detector: str = "model", model: str = "default", gripper: str = "sim",
                calib: str | None = None, record: str | None = None, gui: bool = False,
                profile: str = "iiwa_2f85_sim", samples: int | None = None, frames: int | None = None,
-               on_trial=None) -> list[TrialResult]:
+               on_trial=None, assets: str | None = None) -> list[TrialResult]:
     """Run ``trials`` grasp trials; ``on_trial(result)`` is called after each (the CLI prints JSON lines).
 
     ``prompt`` None: each trial draws its prompt from its scene. ``detector``: ``model`` (an LGD model,
@@ -704,6 +714,7 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
     calibration file (``lgdkit calibrate``) whose ``T_base_camera`` and ``K`` replace the ground truth.
     ``record``: an ``.mp4`` path for a video of every trial, the detected grasp drawn on the observation.
     ``frames``: frames fused by the grasp tracker per detection (default 3 for the model, 1 for the oracle).
+    ``assets``: an asset library folder (``lgdkit data assets build``): its real objects join the scenes.
     """
     from lgdkit.backends import create_robot
 
@@ -716,6 +727,11 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
         raise InputError("The prompt is empty.")
     if scene not in SCENES:
         raise InputError(f"Unknown scene '{scene}' (single, cluttered).")
+    library = None
+    if assets is not None:
+        from lgdkit.scene.assets import load_assets
+
+        library = load_assets(str(Path(assets).expanduser().absolute()))
     robot = create_robot(backend, profile=profile, gripper=gripper, gui=gui)
     calib_result = None
     if calib is not None:
@@ -738,7 +754,7 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
         try:
             for i in range(trials):
                 n_frames = frames if frames is not None else (3 if detector == "model" else 1)
-                res = run_trial(robot, det, i, seed, scene, prompt, calib_result, recorder, n_frames)
+                res = run_trial(robot, det, i, seed, scene, prompt, calib_result, recorder, n_frames, library)
                 log.info("trial %d: %s -> %s", i, res.prompt, "success" if res.success else res.failure)
                 results.append(res)
                 if on_trial is not None:
@@ -759,12 +775,14 @@ FIXED_CAMERA_PROFILE = "iiwa_2f85_sim_fixed_camera"
 
 def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors=("oracle", "model"),
               gripper: str = "sim", profile: str | None = None, calib: str | None = None,
-              scenes=("single", "cluttered"), samples: int | None = None, on_trial=None) -> dict:
+              scenes=("single", "cluttered"), samples: int | None = None, on_trial=None,
+              assets: str | None = None) -> dict:
     """The paper's Table 4 in simulation: ``trials`` single-object and ``trials`` cluttered trials (fixed
     seeds: trial i of scene kind k uses the same scene for every detector), for each detector.
 
     ``calib``: a calibration file whose ``T_base_camera`` and ``K`` replace the simulator's; it needs a fixed
     camera, so ``profile`` defaults to ``iiwa_2f85_sim_fixed_camera`` then (else ``iiwa_2f85_sim``).
+    ``assets``: an asset library folder whose real objects join the scenes.
 
     Returns ``{"trials", "seed", "profile", "gripper", "T_base_camera_source", "rows": [{"detector",
     "scene", "trials", "success_rate", "wrong_object_rate", "mean_trial_s", "failures"} | {"detector",
@@ -785,11 +803,11 @@ def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors
             try:
                 res = run_trials(None, scene=scene, seed=seed, trials=trials, detector=det, model=model,
                                  gripper=gripper, profile=profile, calib=calib, samples=samples,
-                                 on_trial=on_trial)
+                                 on_trial=on_trial, assets=assets)
             except (ModelFileError, NotAvailableError) as err:
                 rows.append({"detector": det, "scene": scene, "error": str(err)})
                 continue
             summary = summarize(res)
             rows.append({"detector": det, "scene": scene, **{k: v for k, v in summary.items() if k != "summary"}})
-    return {"trials": trials, "seed": seed, "profile": profile, "gripper": gripper,
+    return {"trials": trials, "seed": seed, "profile": profile, "gripper": gripper, "assets": assets,
             "T_base_camera_source": "calibration file" if calib else "sim ground truth", "rows": rows}

@@ -236,3 +236,15 @@ def test_cli_assets_check_and_build_errors(library, capsys):
     assert main(["data", "assets", "build", "/nonexistent/out"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "at least one source" in err[0]
+
+
+def test_sim_grasp_loop_sees_asset_objects(library):
+    from lgdkit.grasping import parse_prompt, run_trials
+
+    cats = scene_categories(AssetLibrary(library))
+    assert parse_prompt("grasp the stapler", cats).category == "stapler"
+    with pytest.raises(InputError, match="names no object"):
+        parse_prompt("grasp the stapler")  # the procedural library has no stapler
+    res = run_trials("grasp the stapler", scene="single", seed=0, trials=1, detector="oracle",
+                     assets=str(library))
+    assert len(res) == 1 and res[0].target.endswith("stapler")

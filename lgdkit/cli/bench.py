@@ -37,6 +37,8 @@ def register(sub, verb: str, help_text: str) -> None:
                      help="robot profile (default iiwa_2f85_sim; iiwa_2f85_sim_fixed_camera with --calib)")
     sim.add_argument("--calib", default=None, help="use this calibration instead of the sim's true camera pose")
     sim.add_argument("--samples", type=int, default=None, help="grasp samples per detection (K; default: the model's)")
+    sim.add_argument("--assets", default=None, metavar="DIR",
+                     help="an asset library (lgdkit data assets build): real objects join the scenes")
     sim.add_argument("--json", action="store_true")
     sim.set_defaults(func=run_sim)
 
@@ -83,7 +85,7 @@ def run_sim(args) -> int:
 
     r = bench_sim(trials=args.trials, seed=args.seed, model=args.model, detectors=split(args.detectors),
                   gripper=args.gripper, profile=args.robot, calib=args.calib, scenes=split(args.scenes),
-                  samples=args.samples)
+                  samples=args.samples, assets=args.assets)
     if args.json:
         print_json(r)
         return 0

@@ -29,6 +29,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--json", action="store_true", help="one JSON line per trial and a summary line")
     p.add_argument("--record", default=None, metavar="OUT.mp4", help="write a video with the detected grasp")
     p.add_argument("--gui", action="store_true", help="show the pybullet GUI (needs a display)")
+    p.add_argument("--assets", default=None, metavar="DIR",
+                   help="an asset library (lgdkit data assets build): real objects join the scenes")
     p.set_defaults(func=run)
 
 
@@ -50,7 +52,7 @@ def run(args) -> int:
     results = run_trials(args.prompt, backend=args.backend, scene=args.scene, seed=args.seed, trials=args.trials,
                          detector=args.detector, model=args.model, gripper=args.gripper, calib=args.calib,
                          record=args.record, gui=args.gui, profile=args.robot, samples=args.samples, frames=args.frames,
-                         on_trial=on_trial)
+                         on_trial=on_trial, assets=args.assets)
     summary = summarize(results)
     if args.json:
         print_json(summary)

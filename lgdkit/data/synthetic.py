@@ -93,7 +93,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``.
     """
     from lgdkit.scene import build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
-    from lgdkit.scene.assets import load_assets, object_parts, scene_categories
+    from lgdkit.scene.assets import grasp_part_index, load_assets, object_parts, scene_categories
     from lgdkit.scene.camera import apply_looks
     from lgdkit.scene.grasps import label_grasps
 
@@ -126,8 +126,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
         if len(parts) > 1 and rng.random() < cfg.part_prompt_prob:
             candidates.append((o, int(rng.integers(len(parts))), "part"))
         else:
-            # A mesh asset is one part: object-level prompts target all of it.
-            candidates.append((o, library[o.category].grasp_part_index if o.asset is None else 0, "object"))
+            candidates.append((o, grasp_part_index(o, library), "object"))
     order = rng.permutation(len(candidates))
     samples = []
     for k in order:

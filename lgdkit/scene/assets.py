@@ -179,3 +179,8 @@ def category_split(assets: AssetLibrary | None = None) -> dict[str, list[str]]:
 def object_parts(obj, categories: dict) -> tuple:
     """The part names of a scene object: its category's parts, or ``("body",)`` for a mesh asset (one link)."""
     return ("body",) if getattr(obj, "asset", None) else tuple(categories[obj.category].parts)
+
+
+def grasp_part_index(obj, categories: dict) -> int:
+    """The part object-level prompts target: the category's grasp part, or all of a mesh asset (part 0)."""
+    return 0 if getattr(obj, "asset", None) else categories[obj.category].grasp_part_index

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Rebuild the real-image development benchmark (docs/benchmarks.md, "Real images") where GitHub is reachable,
-# then measure the default model on it. Usage: scripts/real_bench.sh [OUT] (default /work/realbench).
+# then measure the default model on it. Usage: scripts/real_bench.sh [OUT] (default realbench/, git-ignored).
 # REALBENCH_GIT_BASE replaces https://github.com (a directory of mirrors laid out <base>/<owner>/<name>);
 # REALBENCH_CACHE is where the sparse clones live. Outputs JSON under runs/realbench/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=${1:-/work/realbench}
+OUT=${1:-realbench}
 PY=.venv/bin/python
 L=.venv/bin/lgdkit
 $PY scripts/real_bench.py "$OUT" --cache "${REALBENCH_CACHE:-$HOME/.cache/lgdkit-realbench}" \

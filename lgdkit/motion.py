@@ -289,13 +289,13 @@ class Kinematics:
 
     def __init__(self, urdf_path: str, joint_names: list[str], tcp_link: str, limits: JointLimits,
                  position_tol_m: float = 5e-4, rotation_tol_rad: float = 5e-3):
-        import pybullet as p
-        from pybullet_utils.bullet_client import BulletClient
+        from lgdkit.bullet import import_pybullet, new_client
 
+        p = import_pybullet()
         resolved = resolve_urdf(urdf_path)
         try:
             with quiet_native_stdout():
-                self.client = BulletClient(connection_mode=p.DIRECT)
+                self.client = new_client()
                 self.body = self.client.loadURDF(resolved, useFixedBase=True,
                                                  flags=p.URDF_USE_INERTIA_FROM_FILE)
         finally:

@@ -83,14 +83,13 @@ class SimWorld:
     # -- life cycle ---------------------------------------------------------------------------------------
     def connect(self) -> None:
         if self.client is None:
-            import pybullet as p
-            from pybullet_utils.bullet_client import BulletClient
+            from lgdkit.bullet import new_client
 
             if self.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
                 raise BackendError("--gui needs a display (DISPLAY is not set); run without --gui.")
 
             with quiet_native_stdout():
-                self.client = BulletClient(connection_mode=p.GUI if self.gui else p.DIRECT)
+                self.client = new_client(gui=self.gui)
                 self.reset()
         self._users += 1
 

@@ -151,7 +151,9 @@ class SimCalibrationScene:
     def __init__(self, mode: str, spec: BoardSpec | None = BoardSpec(), camera: SimCamera | None = None,
                  X: np.ndarray | None = None, Y: np.ndarray | None = None, texture_px_per_mm: float = 5.0,
                  floor: bool = True, robot: str = "backend", profile: str | RobotProfile = "iiwa_2f85_sim"):
-        import pybullet as p
+        from lgdkit.bullet import import_pybullet
+
+        p = import_pybullet()
 
         check_mode(mode)
         if robot not in ("backend", "iiwa"):
@@ -214,11 +216,12 @@ class SimCalibrationScene:
 
     def _connect_iiwa(self) -> None:
         import pybullet_data
-        from pybullet_utils.bullet_client import BulletClient
+
+        from lgdkit.bullet import new_client
 
         p = self._p
         with quiet_native_stdout():
-            self.client = BulletClient(p.DIRECT)
+            self.client = new_client()
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.iiwa = c.loadURDF(IIWA_URDF, [0, 0, 0], useFixedBase=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from lgdkit.cli._common import add_format_arg, print_json
 from lgdkit.errors import InputError, NotAvailableError
@@ -108,7 +109,8 @@ def run_generate(args) -> int:
                                assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,
                                camera_dist_m=args.camera_dist)
     print_json(summary)
-    print(f"next: lgdkit data show {args.out} --index 0 --out sample.png")
+    # stdout is the JSON summary only; the hint is for the person at the terminal
+    print(f"next: lgdkit data show {args.out} --index 0 --out sample.png", file=sys.stderr)
     return 0
 
 

@@ -72,10 +72,9 @@ class SynthConfig:
 
 
 def _make_client():
-    import pybullet as p
-    from pybullet_utils.bullet_client import BulletClient
+    from lgdkit.bullet import new_client
 
-    return BulletClient(connection_mode=p.DIRECT)
+    return new_client()
 
 
 def _label_config(cfg: SynthConfig, px_per_m: float):

@@ -28,3 +28,40 @@ def test_cli_reference_matches_the_parsers():
 
     doc = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
     assert doc.read_text() == render(), "docs/cli.md is stale: python -m lgdkit.cli.docgen > docs/cli.md"
+
+
+def test_global_flags_after_the_verb(capsys, tmp_path):
+    # --debug after the verb is taken (the error then raises instead of printing one line) ...
+    with pytest.raises(Exception, match="missing"):
+        main(["data", "stats", str(tmp_path / "missing"), "--debug"])
+    # ... and so are --quiet and -v, at any depth (data stats is two levels down)
+    assert main(["data", "stats", str(tmp_path / "missing"), "--quiet", "-v"]) == 2
+    assert "unrecognized" not in capsys.readouterr().err
+    # a flag before the verb is not reset by the verb's parser
+    from lgdkit.cli import build_parser
+
+    args = build_parser().parse_args(["--debug", "-v", "data", "stats", "x"])
+    assert args.debug is True and args.verbose == 1 and args.quiet is False
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["detect", "a.png", "grasp it", "--topk", "3"], "did you mean --top-k?"),
+    (["detect", "a.png", "grasp it", "--atention"], "did you mean --attention?"),
+    (["bench", "latency", "--run=3", "--thraeds"], "did you mean --threads?"),
+    (["detct", "a.png"], "did you mean detect?"),
+    (["data", "genrate", "out"], "did you mean generate?"),
+])
+def test_typos_get_the_nearest_option(capsys, argv, hint):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert hint in err
+
+
+def test_no_suggestion_for_a_far_word(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "latency", "--bogus"])
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: --bogus" in err and "did you mean" not in err
+    assert err.splitlines()[0].startswith("usage: lgdkit bench latency")  # the verb's own usage

@@ -389,8 +389,8 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                     writer.write(_fit_height(picture, video_h))
                     det.out_path = str(out_path)
                 n += 1
-                if now - last_log >= FPS_LOG_EVERY_S:
-                    log.info("frame %d: %.1f FPS (%s)", i, fps, tracker.status)
+                if now - last_log >= FPS_LOG_EVERY_S:  # debug: the caller prints every frame, FPS included
+                    log.debug("frame %d: %.1f FPS (%s)", i, fps, tracker.status)
                     last_log = now
                 yield det
         if n == 0 and max_frames != 0:

@@ -4,6 +4,7 @@ the bare iiwa, the board rendered as a textured mesh, errors against the simulat
 import json
 
 import numpy as np
+import pytest
 
 from lgdkit.calibration import load_calibration
 from lgdkit.calibration.sim import SimCamera, run_sim_calibration
@@ -93,3 +94,34 @@ def test_targets_for_a_small_camera_keep_the_board_large_in_view_and_above_the_t
             px = project_points(inv_T(scene.X) @ T_base_board, board_corners_m(scene.spec), cam.K, np.zeros(5))
             assert px.min() >= 15 and px.max() <= 224 - 15
             assert np.ptp(px, axis=0).max() > 60  # large: a third of the image for the inner corners alone
+
+
+def _printed_command(out: str, marker: str) -> list[str]:
+    import shlex
+
+    (line,) = [s for s in out.splitlines() if marker in s]
+    argv = shlex.split(line.split(marker, 1)[1])
+    assert argv[0] == "lgdkit"
+    return argv[1:]
+
+
+@pytest.mark.slow
+def test_the_printed_next_commands_run_as_printed(tmp_path, capsys, monkeypatch):
+    """calibrate (default sim profile) -> its hint -> that command -> its hint (lgdkit grasp --calib) runs."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["calibrate", "--backend", "sim", "--views", "6", "--out", "c.json"]) == 0
+    argv = _printed_command(capsys.readouterr().out, "run: ")
+    assert main(argv) == 0  # the calibration lgdkit grasp can use
+    argv = _printed_command(capsys.readouterr().out, "use it with: ")
+    assert argv[0] == "grasp" and "--calib" in argv
+    assert main(argv) == 0, capsys.readouterr().err
+    assert "T_base_camera from calibration file" in capsys.readouterr().out
+
+
+def test_no_grasp_hint_for_eye_in_hand():
+    from lgdkit.cli.calibrate import next_step
+
+    hint = next_step({"mode": "eye-in-hand", "robot_profile": "iiwa_2f85_sim_fixed_camera", "out": "c.json"})
+    assert "cannot use it (an eye-in-hand calibration)" in hint
+    hint = next_step({"mode": "eye-to-hand", "robot_profile": "some_robot_elsewhere", "out": "c.json"})
+    assert "cannot use it" in hint

@@ -78,10 +78,30 @@ def _summary(report: dict) -> str:
         e = report["error_vs_truth"]
         lines.append(f"  error vs sim truth: {e['translation_mm']:.2f} mm, {e['rotation_deg']:.3f} deg")
     if "out" in report:
-        lines.append(f"wrote {report['out']}; use it with: lgdkit grasp --calib {report['out']}")
+        lines.append(f"wrote {report['out']}; {next_step(report)}")
     else:
         lines.append("not saved: pass --out FILE to write the calibration")
     return "\n".join(lines)
+
+
+def next_step(report: dict) -> str:
+    """What to run with the calibration just written: a command that runs as printed, or why there is none.
+
+    ``lgdkit grasp --calib`` takes an eye-to-hand calibration of a profile whose camera is fixed."""
+    from lgdkit.backends.config import load_profile
+    from lgdkit.errors import LgdkitError
+
+    profile, out = report.get("robot_profile"), report["out"]
+    try:
+        fixed = load_profile(profile).camera.source == "fixed"
+    except LgdkitError:  # a profile this machine does not have (a calibration from files)
+        fixed = False
+    if report["mode"] == "eye-to-hand" and fixed:
+        return f"use it with: lgdkit grasp --robot {profile} --calib {out}"
+    why = ("an eye-in-hand calibration" if report["mode"] != "eye-to-hand"
+           else f"profile {profile} has no fixed camera")
+    return (f"lgdkit grasp --calib cannot use it ({why}); for one it can, run: lgdkit calibrate --backend sim "
+            "--robot iiwa_2f85_sim_fixed_camera --out calib/sim_fixed.json")
 
 
 def run(args) -> int:

@@ -115,6 +115,7 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
         if not worst <= tolerance_px:
             raise ModelFileError(f"export check failed: artifact differs from the eager model by {worst:.3g} "
                                  f"(tolerance {tolerance_px}).")
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's file is private (0600); a deployed file is for reading
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
@@ -122,6 +123,42 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
     return {"artifact": str(out), "artifact_mb": round(out.stat().st_size / 2**20, 1), "max_abs_diff": worst,
             "tolerance": tolerance_px, "steps": steps, "samples": samples, "sampler": sampler, "model": name,
             "script_and_save_s": round(script_s, 1), "lgdkit_version": __version__}
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def write_ppm(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write uint8 RGB ``[H, W, 3]`` as a binary PPM (P6), the format every build of the C++ runner reads."""
+    image = np.ascontiguousarray(image, dtype=np.uint8)
+    path = Path(path)
+    path.write_bytes(f"P6\n{image.shape[1]} {image.shape[0]}\n255\n".encode() + image.tobytes())
+    return path
+
+
+def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red block") -> str:
+    """The command to build (if not built) and run the C++ runner on ``artifact``, as it runs on this machine:
+    this interpreter's torch for cmake, and a PPM picture beside the artifact (a runner built without OpenCV
+    reads only PPM/PGM), written here from :func:`sample_image`."""
+    import shlex
+    import sys
+
+    artifact = Path(artifact)
+    picture = write_ppm(artifact.with_name(artifact.stem + "_sample.ppm"), sample_image(224))
+    src = Path(__file__).resolve().parent.parent / "export"
+    run = f"{shlex.quote(str(src / 'build' / 'lgd_runner'))} {shlex.quote(str(artifact))} " \
+          f"{shlex.quote(str(picture))} {shlex.quote(prompt)}"
+    if not (src / "CMakeLists.txt").is_file():
+        return (f"build the C++ runner from export/ of the lgdkit sources (docs/deployment.md), then run: "
+                f"lgd_runner {shlex.quote(str(artifact))} {shlex.quote(str(picture))} {shlex.quote(prompt)}")
+    if (src / "build" / "lgd_runner").is_file():
+        return run
+    build = shlex.quote(str(src / "build"))
+    return (f"cmake -S {shlex.quote(str(src))} -B {build} -DPython3_EXECUTABLE={shlex.quote(sys.executable)} && "
+            f"cmake --build {build} -j 2 && {run}")
 
 
 def load_exported(path) -> tuple[torch.jit.ScriptModule, dict]:

@@ -98,3 +98,36 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
               "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
         assert r[k] > 0, k
     assert r["ddpm1000_p50_ms"] > r["ddim_p50_ms"] and r["export_max_abs_diff"] <= 1e-2
+
+
+def test_artifact_is_readable_by_others_under_the_umask(tiny_ckpt, tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        export_model(str(tiny_ckpt), tmp_path / "a.ts", steps=2, samples=2)
+        os.umask(0o027)
+        export_model(str(tiny_ckpt), tmp_path / "b.ts", steps=2, samples=2)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.ts").stat().st_mode) == 0o644  # was 0o600 (mkstemp's)
+    assert stat.S_IMODE((tmp_path / "b.ts").stat().st_mode) == 0o640
+
+
+def test_next_step_runs_on_this_machine(tmp_path):
+    import shlex
+    import sys
+
+    from lgdkit.export import runner_next_step
+    from lgdkit.imageio import read_image
+
+    hint = runner_next_step(tmp_path / "lgd.ts")
+    words = shlex.split(hint.replace("&&", " "))
+    assert "python" not in words and "$(python" not in hint  # no bare interpreter name
+    if "cmake" in words:
+        assert f"-DPython3_EXECUTABLE={sys.executable}" in words
+    picture = tmp_path / "lgd_sample.ppm"
+    assert str(picture) in words  # a picture every runner build reads (PPM), written by the hint
+    assert picture.read_bytes().startswith(b"P6\n224 224\n255\n")
+    np.testing.assert_array_equal(read_image(picture), sample_image(224))

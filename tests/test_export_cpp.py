@@ -200,3 +200,12 @@ def test_runner_matches_python_on_a_real_lgd_export(runner, lgd_artifact, tmp_pa
     assert len(got["grasps"]) == 4
     for g, w in zip(got["grasps"], want["grasps"]):
         assert g == pytest.approx(w, abs=1e-3)
+
+
+def test_runner_reads_the_picture_lgdkit_export_suggests(runner, artifact, tmp_path):
+    from lgdkit.export import runner_next_step
+
+    hint = runner_next_step(tmp_path / "lgd.ts")
+    res = run_runner(runner, artifact, tmp_path / "lgd_sample.ppm", "grasp the red block")
+    assert res.returncode == 0, (hint, res.stderr)
+    assert len(json.loads(res.stdout)["grasps"]) == 5

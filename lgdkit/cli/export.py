@@ -19,7 +19,7 @@ def register(sub, verb: str, help_text: str) -> None:
 
 
 def run(args) -> int:
-    from lgdkit.export import export_model
+    from lgdkit.export import export_model, runner_next_step
 
     rep = export_model(args.model, args.out, steps=args.steps, samples=args.samples, sampler=args.sampler,
                        tolerance_px=args.tolerance, text_weights=args.text_weights)
@@ -29,7 +29,5 @@ def run(args) -> int:
     print(f"wrote {rep['artifact']} ({rep['artifact_mb']} MB; {rep['sampler']}, {rep['steps']} steps, "
           f"K={rep['samples']}); reloaded and checked against the eager model: max |diff| "
           f"{rep['max_abs_diff']:.2e} <= {rep['tolerance']}")
-    print("next: cmake -S export -B export/build -DCMAKE_PREFIX_PATH=$(python -c 'import torch; "
-          "print(torch.utils.cmake_prefix_path)') && cmake --build export/build && "
-          f"export/build/lgd_runner {rep['artifact']} image.png \"grasp the mug\"")
+    print(f"next: {runner_next_step(rep['artifact'])}")
     return 0

@@ -93,11 +93,35 @@ def test_detect_refuses_bad_model_files_with_one_line(kind, tiny_ckpt, tmp_path,
 def test_bench_latency_reports_every_figure(tiny_ckpt):
     from lgdkit.bench import bench_latency
 
-    r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm_runs=1)
+    r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm=True, ddpm_runs=1)
     for k in ("eager_p50_ms", "eager_uncached_p50_ms", "torchscript_p50_ms", "ddim_steps", "ddim_p50_ms",
               "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
         assert r[k] > 0, k
     assert r["ddpm1000_p50_ms"] > r["ddim_p50_ms"] and r["export_max_abs_diff"] <= 1e-2
+
+
+def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, monkeypatch):
+    """The default run makes runs + warmup calls per figure, none of them a 1000-step DDPM sampling, and
+    reports its progress stage by stage."""
+    import logging
+
+    from lgdkit import bench
+
+    ticks = []
+    monkeypatch.setattr(bench._Progress, "tick", lambda self: ticks.append(1))
+    logs = []
+    handler = logging.Handler()
+    handler.emit = lambda rec: logs.append(rec.getMessage())
+    logging.getLogger("lgdkit.bench").addHandler(handler)
+    logging.getLogger("lgdkit.bench").setLevel(logging.INFO)
+    try:
+        r = bench.bench_latency(str(tiny_ckpt), steps=2, samples=2)
+    finally:
+        logging.getLogger("lgdkit.bench").removeHandler(handler)
+    assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None
+    assert not any("DDPM" in m for m in logs)
+    assert len(ticks) == 7 * (5 + 1) + 5  # 7 figures of runs + warmup calls, and the stream
+    assert any("stream" in m for m in logs) and any("eager" in m for m in logs)
 
 
 def test_artifact_is_readable_by_others_under_the_umask(tiny_ckpt, tmp_path):

@@ -50,7 +50,9 @@ class TrainOptions:
     batch_size: int = 64
     lr: float = 5e-4
     weight_decay: float = 0.01
-    warmup_steps: int = 200
+    warmup_steps: int | None = None
+    """Linear LR warm-up; None: a tenth of the run, at most ``DEFAULT_WARMUP_STEPS`` (a short run does not end
+    inside its warm-up)."""
     grad_clip: float = 1.0
     ema_decay: float = 0.999
     seed: int = 0
@@ -84,10 +86,23 @@ def _dist():
     return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0"))
 
 
+DEFAULT_WARMUP_STEPS = 200
+
+
+def warmup_for(opts: TrainOptions, total: int) -> int:
+    """The warm-up length of a run of ``total`` steps: ``opts.warmup_steps``, or by default a tenth of the run
+    up to DEFAULT_WARMUP_STEPS."""
+    if opts.warmup_steps is None:
+        return max(1, min(DEFAULT_WARMUP_STEPS, total // 10))
+    return max(1, int(opts.warmup_steps))
+
+
 def lr_at(step: int, total: int, opts: TrainOptions) -> float:
-    if step < opts.warmup_steps:
-        return opts.lr * (step + 1) / opts.warmup_steps
-    p = (step - opts.warmup_steps) / max(1, total - opts.warmup_steps)
+    """Linear warm-up to ``opts.lr``, then a cosine decay to 5 % of it at ``total``."""
+    warmup = warmup_for(opts, total)
+    if step < warmup:
+        return opts.lr * (step + 1) / warmup
+    p = (step - warmup) / max(1, total - warmup)
     return opts.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
 
 
@@ -243,7 +258,11 @@ def train(opts: TrainOptions) -> dict:
         run.mkdir(parents=True, exist_ok=True)
         (run / "options.json").write_text(json.dumps(dataclasses.asdict(opts), indent=2))
     summary = {"samples": len(prep), "val_samples": len(val_prep) if val_prep else 0, "world_size": world,
-               "prepare_s": round(prep_s, 1), "total_steps": total}
+               "prepare_s": round(prep_s, 1), "total_steps": total, "warmup_steps": warmup_for(opts, total)}
+    if rank == 0 and warmup_for(opts, total) >= total:
+        log.warning("--warmup-steps %d is not shorter than the run (%d steps): it ends inside the warm-up, at "
+                    "%.2g of --lr %g", warmup_for(opts, total), total, lr_at(total - 1, total, opts) / opts.lr,
+                    opts.lr)
     amp = device.type == "cuda"
     bar = progress(total=total, initial=step, desc="training", disable=not (opts.progress and rank == 0) or None)
     t_start, n_seen, last = time.perf_counter(), 0, {}

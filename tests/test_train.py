@@ -196,3 +196,21 @@ def test_added_feature_channels_start_at_zero_weight():
     assert grown.core.vision.out_channels == start.core.vision.out_channels + 160
     for x, y in zip(a, b):
         assert torch.allclose(x, y, atol=1e-6)
+
+
+def test_a_short_run_finishes_its_warm_up_and_a_long_explicit_one_is_warned(blocks, tmp_path, caplog):
+    from lgdkit.train import lr_at
+
+    short = TrainOptions(data="unused", max_steps=40, lr=1e-3)  # default warm-up: a tenth of the run
+    lrs = [lr_at(s, 40, short) for s in range(40)]
+    assert max(lrs) == pytest.approx(1e-3) and lrs[-1] < 0.1 * 1e-3  # peaked, then decayed (was 41/200 of lr)
+    long = TrainOptions(data="unused", max_steps=100_000)
+    assert [lr_at(s, 100_000, long) for s in (0, 199)] == pytest.approx([5e-4 / 200, 5e-4])  # 200 at most
+    with caplog.at_level("WARNING", logger="lgdkit.train"):
+        summary = train(_opts(blocks, tmp_path / "run", max_steps=4, warmup_steps=200))
+    assert summary["warmup_steps"] == 200
+    assert "ends inside the warm-up" in caplog.text and "0.02 of --lr" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="lgdkit.train"):
+        assert train(_opts(blocks, tmp_path / "run2", max_steps=4, warmup_steps=None))["warmup_steps"] == 1
+    assert "warm-up" not in caplog.text

@@ -406,3 +406,42 @@ def test_backend_rig_on_the_fake_robot_and_saved_views(tmp_path):
     again = calibrate_views(read_pose_csv(write_views(views, tmp_path / "v"), tmp_path / "v"), SPEC,
                             "eye-in-hand", rig.robot_profile)
     assert transform_error(again.T, res.T)[0] < 0.05
+
+
+def _png_dpi(path) -> float:
+    import struct
+
+    data = path.read_bytes()
+    i = data.index(b"pHYs")
+    x, y, unit = struct.unpack(">IIB", data[i + 4:i + 13])
+    assert unit == 1 and x == y  # pixels per metre
+    return x * 0.0254
+
+
+@pytest.mark.parametrize("paper, page_mm, square_mm", [("a4", (297, 210), 38.0), ("letter", (279.4, 215.9), 37.0)])
+def test_board_on_paper_fits_the_page_and_carries_its_dpi(tmp_path, capsys, paper, page_mm, square_mm):
+    out = tmp_path / "board.png"
+    assert main(["calibrate", "board", "--out", str(out), "--paper", paper, "--px-per-mm", "4"]) == 0
+    text = capsys.readouterr().out
+    assert f"one square must measure {square_mm:g} mm" in text and "larger than A4" not in text
+    img = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    assert img.shape == (round(page_mm[1] * 4), round(page_mm[0] * 4))  # the whole page, landscape
+    assert _png_dpi(out) == pytest.approx(4 * 25.4, abs=0.01)
+    spec = load_board_spec(tmp_path / "board.json")
+    assert spec.square_m == square_mm / 1000 and spec.marker_m == pytest.approx(0.75 * square_mm / 1000)
+    assert len(BoardDetector(spec).detect(img)) == spec.n_corners
+    # a square measured on the page (pixels / px_per_mm) is the printed size
+    det = BoardDetector(spec).detect(img)
+    ids = {int(i): c for i, c in zip(det.ids, det.corners_px, strict=True)}
+    assert abs(np.linalg.norm(ids[1] - ids[0]) / 4 - square_mm) < 0.3
+
+
+def test_board_without_paper_has_dpi_and_says_it_is_too_large_for_a_home_printer(tmp_path, capsys):
+    out = tmp_path / "board.png"
+    assert main(["calibrate", "board", "--out", str(out), "--px-per-mm", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "300 x 220 mm at 50.8 dpi" in text and "one square must measure 40 mm" in text
+    assert "--paper a4" in text
+    assert _png_dpi(out) == pytest.approx(50.8, abs=0.01)
+    assert main(["calibrate", "board", "--out", str(out), "--paper", "a4", "--square-mm", "45"]) == 2
+    assert "at most 38 mm" in capsys.readouterr().err

@@ -36,15 +36,38 @@ from lgdkit.errors import CalibrationError, InputError
 
 log = logging.getLogger(__name__)
 
-def write_board(out: str | Path, squares: tuple[int, int] = (7, 5), square_mm: float = 40.0,
-                marker_mm: float = 30.0, dictionary: str = "DICT_5X5_100", px_per_mm: float = 10.0) -> dict:
-    """Write a printable ChArUco board PNG and its spec JSON beside it; returns what was written."""
+def write_board(out: str | Path, squares: tuple[int, int] = (7, 5), square_mm: float | None = None,
+                marker_mm: float | None = None, dictionary: str = "DICT_5X5_100", px_per_mm: float = 10.0,
+                paper: str | None = None) -> dict:
+    """Write a printable ChArUco board PNG (its DPI in the file) and its spec JSON beside it; returns what was
+    written, with ``check_square_mm``: what one square must measure on the print.
+
+    ``paper`` ("a4", "letter"): the PNG is that whole page, portrait or landscape, with the board centred;
+    without ``square_mm`` the squares are the largest that fit (whole 0.5 mm), the markers 3/4 of them.
+    Defaults without ``paper``: 40 mm squares, 30 mm markers."""
+    from lgdkit.calibration.board import fit_to_paper
+
+    landscape = False
+    if paper is not None:
+        probe = BoardSpec(squares_x=squares[0], squares_y=squares[1], dictionary=dictionary)
+        fit_mm, landscape = fit_to_paper(probe, paper)
+        if square_mm is None:
+            square_mm = fit_mm
+        elif square_mm > fit_mm:
+            raise InputError(f"{squares[0]} x {squares[1]} squares of {square_mm:g} mm do not fit on {paper}; at most "
+                             f"{fit_mm:g} mm do (or omit --square-mm).")
+    square_mm = 40.0 if square_mm is None else square_mm
+    marker_mm = square_mm * 0.75 if marker_mm is None else marker_mm
     spec = BoardSpec(squares_x=squares[0], squares_y=squares[1], square_m=square_mm / 1000.0,
                      marker_m=marker_mm / 1000.0, dictionary=dictionary)
-    png, spec_path = save_board(out, spec, px_per_mm)
+    png, spec_path = save_board(out, spec, px_per_mm, paper=paper, landscape=landscape)
     h, w = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE).shape
-    return {"image": str(png), "spec": str(spec_path), "pixels": [w, h], "px_per_mm": px_per_mm,
-            "print_size_mm": [round(w / px_per_mm, 1), round(h / px_per_mm, 1)], "board": spec.to_dict()}
+    rep = {"image": str(png), "spec": str(spec_path), "pixels": [w, h], "px_per_mm": px_per_mm,
+           "dpi": round(px_per_mm * 25.4, 1), "print_size_mm": [round(w / px_per_mm, 1), round(h / px_per_mm, 1)],
+           "check_square_mm": square_mm, "board": spec.to_dict()}
+    if paper is not None:
+        rep["paper"] = f"{paper} {'landscape' if landscape else 'portrait'}"
+    return rep
 
 
 def _spec_from(board: str | Path | BoardSpec | None) -> BoardSpec:

@@ -113,14 +113,70 @@ def make_board_image(spec: BoardSpec, px_per_mm: float = 10.0) -> np.ndarray:
     return cv2.copyMakeBorder(pattern, margin_px, margin_px, margin_px, margin_px, cv2.BORDER_CONSTANT, value=255)
 
 
-def save_board(out_png: str | Path, spec: BoardSpec, px_per_mm: float = 10.0) -> tuple[Path, Path]:
-    """Write the printable PNG and its spec (same name, ``.json``). Returns both paths."""
+PAPER_MM = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}
+"""Paper sizes (width x height, portrait, mm) that ``--paper`` lays the board out on."""
+
+
+def fit_to_paper(spec: BoardSpec, paper: str) -> tuple[float, bool]:
+    """``(largest square side in mm, landscape)`` at which ``spec``'s pattern and margin fit on ``paper``,
+    whichever orientation allows the larger square (in whole 0.5 mm steps)."""
+    if paper not in PAPER_MM:
+        raise InputError(f"--paper must be one of {', '.join(PAPER_MM)}, got '{paper}'.")
+    short, long = PAPER_MM[paper]
+    margin_mm = 2 * spec.margin_m * 1e3
+    best = []
+    for landscape, (w, h) in ((False, (short, long)), (True, (long, short))):
+        side = min((w - margin_mm) / spec.squares_x, (h - margin_mm) / spec.squares_y)
+        best.append((np.floor(side * 2) / 2, landscape))
+    return max(best)
+
+
+def place_on_paper(image: np.ndarray, paper: str, landscape: bool, px_per_mm: float) -> np.ndarray:
+    """The board ``image`` centred on a white page of ``paper`` (the page is the whole PNG, so a print dialog's
+    "actual size" puts the board where it is drawn)."""
+    w_mm, h_mm = PAPER_MM[paper][::-1] if landscape else PAPER_MM[paper]
+    W, H = int(round(w_mm * px_per_mm)), int(round(h_mm * px_per_mm))
+    h, w = image.shape
+    if h > H or w > W:
+        raise InputError(f"The board ({w / px_per_mm:.0f} x {h / px_per_mm:.0f} mm with its margin) does not fit on "
+                         f"{paper} ({w_mm:g} x {h_mm:g} mm); use a smaller --square-mm.")
+    page = np.full((H, W), 255, np.uint8)
+    y0, x0 = (H - h) // 2, (W - w) // 2
+    page[y0:y0 + h, x0:x0 + w] = image
+    return page
+
+
+def png_with_dpi(image: np.ndarray, px_per_mm: float) -> bytes:
+    """PNG bytes of ``image`` with a pHYs chunk (pixels per metre), so viewers and printers know its DPI."""
+    import struct
+    import zlib
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise InputError("Could not encode the board image as PNG.")
+    data = buf.tobytes()
+    ppm = int(round(px_per_mm * 1000))
+    body = b"pHYs" + struct.pack(">IIB", ppm, ppm, 1)  # unit 1: metre
+    chunk = struct.pack(">I", 9) + body + struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+    ihdr_end = 8 + 8 + 13 + 4  # signature, IHDR length + type, IHDR data, CRC
+    return data[:ihdr_end] + chunk + data[ihdr_end:]
+
+
+def save_board(out_png: str | Path, spec: BoardSpec, px_per_mm: float = 10.0, paper: str | None = None,
+               landscape: bool = False) -> tuple[Path, Path]:
+    """Write the printable PNG (with its DPI; on a whole ``paper`` page when given) and its spec (same name,
+    ``.json``). Returns both paths."""
     out_png = Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise InputError(f"The board image must be a .png file, got '{out_png}'.")
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out_png), make_board_image(spec, px_per_mm)):
-        raise InputError(f"Could not write the board image to '{out_png}'.")
+    image = make_board_image(spec, px_per_mm)
+    if paper is not None:
+        image = place_on_paper(image, paper, landscape, px_per_mm)
+    try:
+        out_png.write_bytes(png_with_dpi(image, px_per_mm))
+    except OSError as err:
+        raise InputError(f"Could not write the board image to '{out_png}' ({err.strerror}).") from None
     spec_path = out_png.with_suffix(".json")
     spec_path.write_text(json.dumps({**spec.to_dict(), "px_per_mm": px_per_mm}, indent=2) + "\n")
     return out_png, spec_path

@@ -1,6 +1,6 @@
 """`lgdkit calibrate`: boards, camera intrinsics, camera-robot (hand-eye) calibration.
 
-    lgdkit calibrate board --out calib/board.png [--squares 7x5 --square-mm 40 --marker-mm 30]
+    lgdkit calibrate board --out calib/board.png [--paper a4|letter] [--squares 7x5 --square-mm 40 --marker-mm 30]
     lgdkit calibrate --backend sim [--mode eye-to-hand|eye-in-hand] [--views N] [--out calib/sim.json] [--json]
     lgdkit calibrate --poses poses.csv --images DIR --robot PROFILE [--mode ...] [--out FILE]
     lgdkit calibrate --backend robot --robot-backend NAME --robot PROFILE --targets targets.csv [--camera 0]
@@ -21,8 +21,11 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--out", default=None, help="output file (board: .png, its spec .json is written beside it)")
     g = p.add_argument_group("board")
     g.add_argument("--squares", default="7x5", help="columns x rows of squares (default 7x5)")
-    g.add_argument("--square-mm", type=float, default=40.0, help="square side in mm (default 40)")
-    g.add_argument("--marker-mm", type=float, default=30.0, help="marker side in mm (default 30)")
+    g.add_argument("--square-mm", type=float, default=None,
+                   help="square side in mm (default 40; with --paper, the largest that fits)")
+    g.add_argument("--marker-mm", type=float, default=None, help="marker side in mm (default 3/4 of the square)")
+    g.add_argument("--paper", default=None, choices=["a4", "letter"],
+                   help="lay the board out on a whole page of this paper (default: the board and its margin only)")
     g.add_argument("--dictionary", default="DICT_5X5_100", help="ArUco dictionary (default DICT_5X5_100)")
     g.add_argument("--px-per-mm", type=float, default=10.0, help="print resolution (default 10 = 254 dpi)")
     g = p.add_argument_group("calibration")
@@ -110,12 +113,21 @@ def run(args) -> int:
 
     if args.action == "board":
         report = calibration.write_board(args.out or "calib/board.png", parse_squares(args.squares),
-                                         args.square_mm, args.marker_mm, args.dictionary, args.px_per_mm)
+                                         args.square_mm, args.marker_mm, args.dictionary, args.px_per_mm,
+                                         paper=args.paper)
         if args.json:
             print_json(report)
         else:
             w, h = report["print_size_mm"]
-            print(f"wrote {report['image']} ({w:g} x {h:g} mm at 100 % scale) and {report['spec']}")
+            page = f"{report['paper']}, " if "paper" in report else ""
+            print(f"wrote {report['image']} ({page}{w:g} x {h:g} mm at {report['dpi']:g} dpi) and {report['spec']}")
+            print(f"print it at 100 % (actual size, no fit-to-page), then check with a ruler: one square must "
+                  f"measure {report['check_square_mm']:g} mm; if it does not, put the measured side in "
+                  f"{report['spec']} (square_m)")
+            from lgdkit.calibration.board import PAPER_MM
+
+            if "paper" not in report and not any(sorted((w, h)) <= sorted(size) for size in PAPER_MM.values()):
+                print("it is larger than A4 and Letter: for a home printer pass --paper a4 (or letter)")
         return 0
     if args.action == "intrinsics":
         if args.images is None:

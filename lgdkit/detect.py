@@ -94,6 +94,8 @@ class Detection:
     out_path: str | None = None
     error: str | None = None
     """Why this query failed (batch mode keeps going); grasps are then empty."""
+    conf: float | None = None
+    """The minimum score asked for (``conf``): ``grasps`` holds only those at or above it."""
 
     def to_json(self) -> dict:
         d: dict[str, Any] = {}
@@ -104,6 +106,8 @@ class Detection:
             d["error"] = self.error
             return d
         d["grasps"] = grasps_to_json(self.grasps, self.depth_m)
+        if self.conf is not None:
+            d["conf"] = self.conf
         d["timing_ms"] = {k: round(float(v), 3) for k, v in self.timing_ms.items()}
         if self.frame is not None:
             d["frame"] = self.frame
@@ -123,7 +127,7 @@ def format_table(det: Detection) -> str:
     total = det.timing_ms.get("total")
     lines = [f'{head}  "{det.prompt}"  model={det.model}' + (f"  {total:.1f} ms" if total is not None else "")]
     if not len(det.grasps):
-        lines.append("  (no grasps)")
+        lines.append("  (no grasps)" if det.conf is None else f"  (no grasp scores {det.conf:g} or more)")
         return "\n".join(lines)
     depth_col = det.depth_m is not None
     lines.append("     #        x        y        w        h    theta    score" + ("  depth_m" if depth_col else ""))
@@ -263,6 +267,23 @@ def _check_counts(**counts) -> None:
             raise InputError(f"--{flag.replace('_', '-')} must be at least 1, got {value}.")
 
 
+def _check_conf(conf) -> float | None:
+    if conf is None:
+        return None
+    try:
+        value = float(conf)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise InputError(f"--conf is a minimum score between 0 and 1, got {conf}.")
+    return value
+
+
+def _confident(grasps: np.ndarray, conf: float | None) -> np.ndarray:
+    """The grasps scoring at least ``conf`` (all of them when None); none is a normal answer."""
+    return grasps if conf is None else grasps[grasps[:, 5] >= conf]
+
+
 def _check_out(out, kind: str) -> Path | None:
     if out is None:
         return None
@@ -281,18 +302,23 @@ def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: 
            steps: int | None = None, seed: int | None = 0, depth: str | os.PathLike | None = None,
            out: str | os.PathLike | None = None, attention: bool = False, device: str = "cpu",
            text_weights: str | None = None, max_frames: int | None = None,
-           tracker_config: TrackerConfig | None = None) -> Iterator[Detection]:
+           tracker_config: TrackerConfig | None = None, conf: float | None = None) -> Iterator[Detection]:
     """Grasps for ``prompt`` on an image file, a folder of images, a video file or camera ``camera``.
 
     ``model`` is "default", a checkpoint path, or an already loaded model. ``samples``/``steps`` default to
     the model's config. ``out``: a picture (image), a folder (folder) or a .mp4/.avi (stream). ``depth``: a
-    depth map for a single image; each grasp then carries the depth at its centre. Inputs, the output path
+    depth map for a single image; each grasp then carries the depth at its centre. ``conf``: report only grasps
+    scoring at least this (0-1; the default model's score is its learned P(success)); an image where none does
+    gets an empty list, a normal outcome. Inputs, the output path
     and the model are checked and loaded before this returns; the iterator yields one Detection per image
     or frame (``max_frames`` stops a stream early).
     """
     prompt = validate_prompt(prompt)
     _check_counts(top_k=top_k, samples=samples, steps=steps, max_frames=max_frames)
+    conf = _check_conf(conf)
+    t_open = time.perf_counter()
     src = imageio.Source(source, camera)
+    open_ms = (time.perf_counter() - t_open) * 1e3  # a single image is decoded here, to fail early
     try:
         out_path = _check_out(out, src.kind)
         if attention and out_path is None:
@@ -312,20 +338,24 @@ def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: 
     opts = dict(samples=samples, steps=steps, seed=seed)
     if src.is_stream:
         return _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
-                           GraspTracker(tracker_config))
-    return _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map)
+                           GraspTracker(tracker_config), conf)
+    return _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map, conf, open_ms)
 
 
-def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map) -> Iterator[Detection]:
+def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map, conf,
+                open_ms) -> Iterator[Detection]:
     cache = _PromptCache(net)
     with src:
         for source_name, (t_read_ms, image) in _timed(src):
+            if src.kind == "image":  # decoded when the source was opened: that was the read
+                t_read_ms = open_ms
             t0 = time.perf_counter()
             pred, model_ms = _predict(net, cache, image, prompt, top_k=top_k, **opts)
-            grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
+            grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k], conf)
             timing = {"read": t_read_ms, **model_ms}
             timing["total"] = t_read_ms + (time.perf_counter() - t0) * 1e3
-            det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]))
+            det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
+                            conf=conf)
             if depth_map is not None:
                 det.depth_m = depth_at(depth_map, grasps)
             if out_path is not None:
@@ -350,7 +380,7 @@ def _timed(frames):
 
 
 def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
-                tracker: GraspTracker) -> Iterator[Detection]:
+                tracker: GraspTracker, conf: float | None = None) -> Iterator[Detection]:
     cache = _PromptCache(net)
     t_enc = time.perf_counter()
     cache.get(prompt)  # the prompt is encoded once, before the first frame
@@ -365,9 +395,9 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                 if max_frames is not None and i >= max_frames:
                     break
                 t0 = time.perf_counter()
-                # The tracker chooses among all samples; --top-k only trims what is reported.
+                # The tracker chooses among all samples (above --conf); --top-k only trims what is reported.
                 pred, model_ms = _predict(net, cache, frame, prompt, top_k=None, **opts)
-                grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
+                grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6), conf)
                 # Video time comes from the file's frame rate; a camera's from the wall clock.
                 t_s = i / src.fps if src.kind == "video" else t0 - t_start
                 tracked = tracker.update(grasps, t_s)
@@ -380,7 +410,7 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                 timing["total"] = t_read_ms + (now - t0) * 1e3
                 det = Detection(src.name, prompt, name, grasps[:top_k], timing,
                                 _attention_for(pred, frame.shape[:2]), frame=i, tracked=tracked,
-                                track_status=tracker.status, fps=fps)
+                                track_status=tracker.status, fps=fps, conf=conf)
                 if out_path is not None:
                     picture = render_overlay(frame, det, attention)
                     if writer is None:
@@ -460,7 +490,7 @@ def _safe_stem(value: Any) -> str:
 def detect_batch(pairs: str | os.PathLike, *, model: Any = "default", top_k: int | None = None,
                  samples: int | None = None, steps: int | None = None, seed: int | None = 0,
                  out: str | os.PathLike | None = None, attention: bool = False, device: str = "cpu",
-                 text_weights: str | None = None) -> Iterator[Detection]:
+                 text_weights: str | None = None, conf: float | None = None) -> Iterator[Detection]:
     """Run every query of a batch file (see :func:`read_pairs`) with the model loaded once.
 
     Yields one Detection per query, in file order, with its ``id``. An image that exists but cannot be
@@ -469,15 +499,16 @@ def detect_batch(pairs: str | os.PathLike, *, model: Any = "default", top_k: int
     """
     queries = read_pairs(pairs)
     _check_counts(top_k=top_k, samples=samples, steps=steps)
+    conf = _check_conf(conf)
     out_path = _check_out(out, "batch")
     if attention and out_path is None:
         raise InputError("--attention draws the attention map on the --out pictures; give --out FOLDER.")
     net, name = load(model, device, text_weights)
     return _run_batch(queries, net, name, dict(samples=samples, steps=steps, seed=seed), top_k, out_path,
-                      attention)
+                      attention, conf)
 
 
-def _run_batch(queries, net, name, opts, top_k, out_path, attention) -> Iterator[Detection]:
+def _run_batch(queries, net, name, opts, top_k, out_path, attention, conf=None) -> Iterator[Detection]:
     cache = _PromptCache(net)
     for q in queries:
         t0 = time.perf_counter()
@@ -489,11 +520,11 @@ def _run_batch(queries, net, name, opts, top_k, out_path, attention) -> Iterator
             continue
         t_read_ms = (time.perf_counter() - t0) * 1e3
         pred, model_ms = _predict(net, cache, image, q.prompt, top_k=top_k, **opts)
-        grasps = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k]
+        grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k], conf)
         timing = {"read": t_read_ms, **model_ms}
         timing["total"] = (time.perf_counter() - t0) * 1e3
         det = Detection(str(q.image), q.prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
-                        id=q.id)
+                        id=q.id, conf=conf)
         if out_path is not None:
             target = out_path / f"{_safe_stem(q.id)}.png"
             imageio.write_image(target, render_overlay(image, det, attention))

@@ -344,3 +344,58 @@ def test_with_the_real_model_class(tmp_path, capsys):
     dets = list(detect(video, "grasp the box", model=model, samples=4, steps=2))
     assert [d.frame for d in dets] == [0, 1, 2] and all(d.tracked is not None for d in dets)
     assert dets[0].attention.shape == (120, 160)
+
+
+def test_conf_keeps_confident_grasps_and_none_is_a_normal_answer(tmp_path, capsys, fake):
+    path = save(tmp_path / "a.png", scene())
+    rc, out, err = run_cli(capsys, path, "grasp the box", "--json", "--conf", "0.5")
+    assert rc == 0, err
+    d = json.loads(out)
+    scores = [g["score"] for g in d["grasps"]]
+    assert scores and min(scores) >= 0.5 and len(scores) == 7 and d["conf"] == 0.5  # the 0.1 outlier is gone
+    rc, out, err = run_cli(capsys, path, "grasp the box", "--json", "--conf", "0.99")
+    assert rc == 0 and err == ""
+    assert json.loads(out)["grasps"] == []
+    rc, out, _ = run_cli(capsys, path, "grasp the box", "--conf", "0.99")
+    assert rc == 0 and "(no grasp scores 0.99 or more)" in out
+    for bad in ("1.5", "-0.1", "nan"):
+        rc, _, err = run_cli(capsys, path, "grasp the box", "--conf", bad)
+        assert rc == 2 and "--conf is a minimum score between 0 and 1" in err
+
+
+def test_conf_on_a_stream_and_a_batch(tmp_path, capsys, fake):
+    video = tmp_path / "clip.mp4"
+    write_moving_video(video, n=4)
+    dets = list(detect(video, "grasp the box", model=fake, conf=0.99))
+    assert len(dets) == 4 and all(len(d.grasps) == 0 and d.tracked is None for d in dets)
+    (tmp_path / "q.jsonl").write_text(json.dumps({"image": str(save(tmp_path / "a.png", scene())),
+                                                  "prompt": "grasp the box"}) + "\n")
+    (det,) = detect_batch(tmp_path / "q.jsonl", model=fake, conf=0.5)
+    assert len(det.grasps) == 7 and det.grasps[:, 5].min() >= 0.5
+
+
+def test_read_time_of_a_single_image_counts_its_decoding(tmp_path, monkeypatch):
+    path = save(tmp_path / "a.png", scene())
+    real = imageio.read_image
+
+    def slow_read(p, *a, **kw):
+        import time
+
+        time.sleep(0.05)
+        return real(p, *a, **kw)
+
+    monkeypatch.setattr(imageio, "read_image", slow_read)
+    (det,) = detect(path, "grasp the box", model=FakeModel())
+    assert det.timing_ms["read"] >= 50  # was ~0.01 ms: the image was decoded before the timer started
+    assert det.timing_ms["total"] >= det.timing_ms["read"]
+
+
+def test_a_stream_logs_no_line_per_frame(tmp_path, caplog, monkeypatch):
+    import lgdkit.detect as det_mod
+
+    video = tmp_path / "clip.mp4"
+    write_moving_video(video, n=5)
+    monkeypatch.setattr(det_mod, "FPS_LOG_EVERY_S", 0.0)  # a slow model: every frame past the interval
+    with caplog.at_level("INFO", logger="lgdkit.detect"):
+        assert len(list(detect(video, "grasp the box", model=FakeModel()))) == 5
+    assert not [r for r in caplog.records if r.getMessage().startswith("frame ")]

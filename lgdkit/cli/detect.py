@@ -8,6 +8,7 @@ from lgdkit.errors import InputError
 EPILOG = """examples:
   lgdkit detect mug.png "grasp the mug by its handle"
   lgdkit detect shelf/ "pick up the red cup" --json --out overlays/
+  lgdkit detect pier.jpg "grasp the glasses" --conf 0.5     (no grasp that likely to succeed: no rows)
   lgdkit detect clip.mp4 "grasp the knife handle" --out tracked.mp4 --attention
   lgdkit detect --camera 0 "grasp the banana" --out live.avi
   lgdkit detect --batch queries.jsonl --json     (lines: {"image": ..., "prompt": ..., "id": ...})
@@ -27,6 +28,9 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--batch", default=None, metavar="PAIRS.jsonl",
                    help='one query per line: {"image": path, "prompt": text, "id": ...}; paths relative to the file')
     p.add_argument("--top-k", type=int, default=None, metavar="N", help="report the N best grasps (default: all)")
+    p.add_argument("--conf", type=float, default=None, metavar="P",
+                   help="report only grasps scoring at least P (0-1; the default model's score is its learned "
+                        "P(success)); none that high is a normal answer: no rows, [] in --json, exit 0")
     p.add_argument("--samples", type=int, default=None, metavar="K", help="grasps sampled per query (model default)")
     p.add_argument("--steps", type=int, default=None, metavar="S", help="DDIM denoising steps (model default)")
     p.add_argument("--seed", type=int, default=0, help="sampler noise seed, for reproducible grasps (default 0)")
@@ -44,7 +48,8 @@ def run(args) -> int:
     from lgdkit import detect as api
 
     common = dict(model=args.model, top_k=args.top_k, samples=args.samples, steps=args.steps, seed=args.seed,
-                  out=args.out, attention=args.attention, device=args.device, text_weights=args.text_weights)
+                  out=args.out, attention=args.attention, device=args.device, text_weights=args.text_weights,
+                  conf=args.conf)
     if args.batch is not None:
         if args.source is not None or args.camera is not None or args.depth is not None:
             raise InputError("--batch takes its images and prompts from the file: give no SOURCE, PROMPT, "

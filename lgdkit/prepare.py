@@ -1,8 +1,9 @@
 """Turn a dataset into model-ready tensors once: letterboxed images (or cached backbone features), encoded
 prompts and ground-truth grasps in model-input pixels. Training and evaluation share this path.
 
-With a frozen backbone the features of every unique image are computed once and cached on disk next to the
-dataset (``<data>/.lgdkit_cache/``, written atomically), so ablations and baselines on the same data reuse them.
+With a frozen backbone the features of every unique image are computed once and cached on disk in lgdkit's
+cache folder (``lgdkit.cache.dataset_cache_dir``: ``$LGDKIT_CACHE`` or ``~/.cache/lgdkit``, never the dataset
+folder; written atomically), so ablations and baselines on the same data reuse them.
 Each cache lists its images (path and size) beside it: a subset of a cached set (a validation split) reads the
 cache's rows, and a grown dataset encodes only its new images (its smaller caches, now covered, are removed).
 Unique prompts are encoded once (MiniLM is frozen).
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lgdkit.cache import dataset_cache_dir
 from lgdkit.logutil import progress
 
 log = logging.getLogger(__name__)
@@ -138,7 +140,9 @@ def _load_letterboxed(model, path) -> tuple[torch.Tensor, tuple]:
 
 def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | None = None,
             empty_prompt: bool = False, batch_size: int = 32, seed: int = 0, show_progress: bool = True) -> Prepared:
-    """Compute everything the model needs from ``reader`` (a dataset reader yielding ``Sample``)."""
+    """Compute everything the model needs from ``reader`` (a dataset reader yielding ``Sample``).
+
+    ``cache_dir``: where the feature and prompt caches go (default: ``lgdkit.cache.dataset_cache_dir``)."""
     rng = np.random.default_rng(seed)
     samples = [reader[i] for i in range(len(reader))]
     uniq: dict = {}
@@ -156,7 +160,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
     cache_file = None
     reuse: dict = {}  # image -> (earlier cache file, row) whose features are copied instead of recomputed
     if frozen:
-        root = Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache"
+        root = Path(cache_dir) if cache_dir else dataset_cache_dir(reader.root)
         ids = _image_ids(image_paths)
         key = _cache_key(model, ids)
         cache_file = root / f"features_{model.cfg.vision}_{S}_{key}.npy"
@@ -235,7 +239,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
     # prompts: encode each unique prompt once (cached on disk beside the features: MiniLM is frozen)
     plist = list(puniq)
     h = hashlib.sha1(json.dumps([model.cfg.text, model.cfg.text_max_len, plist]).encode()).hexdigest()[:16]
-    pcache = (Path(cache_dir) if cache_dir else Path(reader.root) / ".lgdkit_cache") / f"prompts_{h}.pt"
+    pcache = (Path(cache_dir) if cache_dir else dataset_cache_dir(reader.root)) / f"prompts_{h}.pt"
     if pcache.exists():
         d = torch.load(pcache, weights_only=True)
         prompt_tokens, prompt_mask = d["tokens"], d["mask"]

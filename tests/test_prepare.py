@@ -79,3 +79,37 @@ def test_finer_features_get_their_own_cache_beside_the_plain_one(tmp_path):
     assert len(list(cache.glob("features_*.paths.json"))) == 2  # neither replaces the other
     again = prepare(reader, plain, cache_dir=cache, show_progress=False)
     assert np.array_equal(_features(again, 0), _features(a, 0))
+
+
+def test_caches_go_to_the_cache_folder_never_into_the_dataset(tmp_path, counted_model, monkeypatch):
+    from lgdkit.cache import dataset_cache_dir
+
+    data = make_blocks_dataset(tmp_path / "data", scenes=3)
+    before = sorted(p.relative_to(data) for p in (tmp_path / "data").rglob("*"))
+    monkeypatch.setenv("LGDKIT_CACHE", str(tmp_path / "mycache"))
+    reader = open_dataset(data)
+    m = counted_model
+    m.encoded = 0
+    prepare(reader, m, show_progress=False)
+    assert m.encoded > 0
+    assert sorted(p.relative_to(data) for p in (tmp_path / "data").rglob("*")) == before  # untouched
+    where = dataset_cache_dir(data)
+    assert where.parent.parent == tmp_path / "mycache" and where.name.startswith("data-")
+    assert list(where.glob("features_*.npy")) and list(where.glob("prompts_*.pt"))
+    m.encoded = 0
+    prepare(open_dataset(data), m, show_progress=False)
+    assert m.encoded == 0  # found again
+    # another dataset of the same name elsewhere has its own folder
+    assert dataset_cache_dir(tmp_path / "other" / "data") != where
+
+
+def test_cache_root_defaults(monkeypatch, tmp_path):
+    from pathlib import Path
+
+    from lgdkit.cache import cache_root
+
+    monkeypatch.delenv("LGDKIT_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_root() == tmp_path / "xdg" / "lgdkit"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert cache_root() == Path.home() / ".cache" / "lgdkit"

@@ -11,7 +11,6 @@ asset library, ``<library>/surfaces/<file>``, resolved against the library root 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,10 +35,10 @@ DATA_TEXTURES = (
 
 
 def texture_cache_dir() -> Path:
-    """Where generated texture PNGs live (``$LGDKIT_CACHE/textures`` or the system temp directory)."""
-    root = os.environ.get("LGDKIT_CACHE")
-    base = Path(root) if root else Path(tempfile.gettempdir()) / "lgdkit-cache"
-    return base / "textures-v1"
+    """Where generated texture PNGs live (in lgdkit's cache folder, ``lgdkit.cache.cache_root``)."""
+    from lgdkit.cache import cache_root
+
+    return cache_root() / "textures-v1"
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:

@@ -90,3 +90,17 @@ def test_cli_generate_passes_distractors_and_refuses_to_mix_settings(tmp_path, c
     assert main(args[:4] + ["3"] + args[5:]) == 2  # the default, "split", would mix two datasets
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "different 'config'" in err
+
+
+def test_stats_counts_a_scene_without_samples_as_validate_does(tmp_path, capsys):
+    root = tmp_path / "ds"
+    with NativeWriter(root, INFO) as w:
+        for k in range(3):
+            scene, rgb, depth, seg, samples, _ = make_scene(k)
+            w.write_scene(scene, rgb, depth, seg, samples if k != 1 else [])  # nothing nameable in scene 1
+    st = dataset_stats(root)
+    assert st["scenes"] == validate_dataset(root)["scenes"] == 3  # stats said 2
+    assert st["scenes_without_samples"] == 1 and st["samples"] == 4
+    assert st["prompts_per_scene"]["min"] == 0
+    assert main(["data", "stats", str(root)]) == 0
+    assert "4 samples in 3 scenes (native format); 1 scene without a sample" in capsys.readouterr().out

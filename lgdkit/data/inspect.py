@@ -96,7 +96,8 @@ def _summary(values: list[float]) -> dict:
 def dataset_stats(dataset, format: str | None = None) -> dict:
     """Counts and distributions over every sample of ``dataset`` (a reader or a path).
 
-    Returns {"format", "samples", "scenes", "per_split", "per_category", "per_part" ("(object)" = whole-object
+    Returns {"format", "samples", "scenes" (as ``validate`` counts them: with the scenes that have no sample),
+    "scenes_without_samples", "per_split", "per_category", "per_part" ("(object)" = whole-object
     prompts), "per_color", "prompts_per_scene" {mean, min, max}, "grasps_per_sample" {mean, min, max},
     "grasps", "mean_prompt_words", "empty_prompts"}, plus "heldout_template_samples" where the dataset lists
     held-out templates. Count dicts are sorted by count, largest first.
@@ -120,10 +121,14 @@ def dataset_stats(dataset, format: str | None = None) -> dict:
         if s.prompt:
             words.append(len(s.prompt.split()))
         heldout_n += s.template in heldout
+    # Scenes without a sample (no object could be named unambiguously) are scenes too, as validate counts them.
+    for scene_id in getattr(reader, "scenes", None) or {}:
+        per_scene.setdefault(scene_id, 0)
     stats = {
         "format": reader.format_name,
         "samples": len(reader),
         "scenes": len(per_scene),
+        "scenes_without_samples": sum(1 for n in per_scene.values() if n == 0),
         "per_split": dict(split.most_common()),
         "per_category": dict(cat.most_common()),
         "per_part": dict(part.most_common()),
@@ -141,7 +146,9 @@ def dataset_stats(dataset, format: str | None = None) -> dict:
 
 def format_stats(stats: dict) -> str:
     """``dataset_stats`` as a short human-readable report."""
-    lines = [f"{stats['samples']} samples in {stats['scenes']} scenes ({stats['format']} format)"]
+    empty = stats.get("scenes_without_samples", 0)
+    lines = [f"{stats['samples']} samples in {stats['scenes']} scenes ({stats['format']} format)"
+             + (f"; {empty} scene{'s' if empty > 1 else ''} without a sample" if empty else "")]
 
     def counts(name: str, d: dict, top: int = 12) -> None:
         items = list(d.items())

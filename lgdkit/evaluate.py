@@ -117,7 +117,7 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             "wrong_object_rate": _rate(res["wrong"]), "wrong_object_seen": _rate(res["wrong_base"]),
             "wrong_object_unseen": _rate(res["wrong_new"]), "heldout_templates": _rate(res["heldout"]),
             "n_heldout_templates": len(res["heldout"]), "any_of_k": _rate(res["any"]),
-            "failures": {k: round(v / n, 4) for k, v in failures.items()},
+            "failures": {k: v / n for k, v in failures.items()},  # unrounded: printed figures round once
             "per_source": {name: {"n": len(top), "success": _rate(top), "any_of_k": _rate(anyk)}
                            for name, (top, anyk) in sorted(by_source.items())},
             "steps": steps if sampler == "ddim" else model.cfg.T,

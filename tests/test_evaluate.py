@@ -41,3 +41,24 @@ def test_breakdown_adds_up_on_an_untrained_model(blocks):
     wrong = (res["wrong_object_seen"] * res["n_seen"] + res["wrong_object_unseen"] * res["n_unseen"]) / n
     assert wrong == pytest.approx(res["wrong_object_rate"])
     assert res["failures"]["wrong_object"] == pytest.approx(res["wrong_object_rate"], abs=1e-3)
+
+
+def test_fractions_are_exact_so_each_figure_is_rounded_once(tmp_path, monkeypatch):
+    # k/6 was stored rounded to 4 places and printed to 3: 0.1667 -> "0.167", but 5/33 -> 0.1515 -> "0.151"
+    # beside the same figure computed unrounded, "0.152"
+    import lgdkit.evaluate as ev
+
+    data = make_blocks_dataset(tmp_path / "data", scenes=3)
+    calls = []
+
+    def first_is_angle(*args):
+        calls.append(1)
+        return "angle" if len(calls) == 1 else "placement"
+
+    monkeypatch.setattr(ev, "failure_kind", first_is_angle)
+    res = evaluate(LGD(make_config("tiny")), data, samples=2, show_progress=False)
+    n = res["n_seen"] + res["n_unseen"]
+    assert n == 6 and calls  # an untrained model: some top-1 grasps fail
+    assert res["failures"]["angle"] == 1 / 6
+    for k, v in res["failures"].items():
+        assert abs(v * n - round(v * n)) < 1e-12, k

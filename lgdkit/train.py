@@ -1,10 +1,11 @@
 """Training: one short, linear loop. ``train(TrainOptions(...))`` is ``lgdkit train``.
 
 AdamW, linear warm-up + cosine LR, gradient clipping, EMA weights (the checkpoint's inference weights),
-metrics to ``RUN/metrics.jsonl``, periodic validation with the paper's metric, and atomic checkpoints in
-``RUN/checkpoint/`` (config.json + model.safetensors [EMA] + train_state.pt [weights_only-loadable]) that a
-killed run resumes from at the same step. Under ``torchrun`` it runs DistributedDataParallel (gloo on CPU,
-nccl on GPU); each rank takes its shard of the same seeded per-epoch permutation.
+metrics to ``RUN/metrics.jsonl`` (plotted to ``RUN/curves.png`` when the run ends), periodic validation with
+the paper's metric, and atomic checkpoints in ``RUN/checkpoint/`` (config.json + model.safetensors [EMA] +
+train_state.pt [weights_only-loadable]) that a killed run resumes from at the same step. Under ``torchrun``
+it runs DistributedDataParallel (gloo on CPU, nccl on GPU); each rank takes its shard of the same seeded
+per-epoch permutation.
 """
 
 from __future__ import annotations
@@ -326,6 +327,10 @@ def train(opts: TrainOptions) -> dict:
                    samples_per_s=round(n_seen / max(elapsed, 1e-9), 1), run=str(run))
     if rank == 0:
         _save(run, model, ema, opt, step, epoch, opts, summary)
+        if metrics.exists():
+            from lgdkit.figures import training_curves
+
+            summary["curves"] = str(training_curves(metrics, run / "curves.png"))
     if world > 1:
         import torch.distributed as dist
 

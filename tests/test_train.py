@@ -214,3 +214,27 @@ def test_a_short_run_finishes_its_warm_up_and_a_long_explicit_one_is_warned(bloc
     with caplog.at_level("WARNING", logger="lgdkit.train"):
         assert train(_opts(blocks, tmp_path / "run2", max_steps=4, warmup_steps=None))["warmup_steps"] == 1
     assert "warm-up" not in caplog.text
+
+
+def test_a_run_plots_its_curves_beside_metrics_jsonl(blocks, tmp_path):
+    import cv2
+
+    summary = train(_opts(blocks, tmp_path / "run", max_steps=6, log_every=2, val_data=blocks, val_every=3,
+                          val_max=4))
+    png = tmp_path / "run" / "curves.png"
+    assert summary["curves"] == str(png) and (tmp_path / "run" / "metrics.jsonl").is_file()
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] > 2 * img.shape[0]  # three panels side by side
+    assert img.std() > 10  # something is drawn
+
+
+def test_training_curves_read_every_record(tmp_path):
+    from lgdkit.figures import read_metrics, training_curves
+
+    m = tmp_path / "metrics.jsonl"
+    m.write_text('{"step": 1, "lr": 0.1, "loss": 2.0, "l_diffusion": 1.5}\n'
+                 '{"step": 1, "val": {"success": 0.2, "seen": 0.3, "unseen": null}}\n'
+                 '{"step": 2, "lr": 0.2, "loss": 1.0, "l_diffusion": 0.5}\n{"step": 3, "lr"')  # cut off
+    train_recs, val_recs = read_metrics(m)
+    assert [r["step"] for r in train_recs] == [1, 2] and val_recs[0]["val"]["unseen"] is None
+    assert training_curves(m, tmp_path / "c.png").stat().st_size > 1000

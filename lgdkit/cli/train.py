@@ -84,5 +84,7 @@ def run(args) -> int:
         if "last_val" in summary:
             v = summary["last_val"]
             print(f"validation: success {v['success']:.3f}")
+        if "curves" in summary:
+            print(f"training curves: {summary['curves']}")
         print(f"next: lgdkit eval --model {summary['run']} --data DATA")
     return 0

@@ -27,6 +27,12 @@ def test_cli_sim_eye_to_hand_on_the_backend(tmp_path, capsys):
     # The file is what the grasp loop will read, for this profile and the sim camera's size.
     res = load_calibration(out, expect_profile="iiwa_2f85_sim", expect_size=(640, 480))
     assert np.allclose(res.T, report["T_base_camera"])
+    # ... and beside it the residuals figure (per-view reprojection and pose error)
+    import cv2
+
+    assert report["figure"] == str(tmp_path / "sim_residuals.png")
+    fig = cv2.imread(report["figure"])
+    assert fig is not None and fig.shape[1] > fig.shape[0] and fig.std() > 10
 
 
 def test_sim_eye_in_hand_on_the_bare_iiwa_small_camera():

@@ -94,6 +94,8 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
     ``targets`` CSV; images from OpenCV camera index ``camera``, else from the robot's camera backend).
     ``intrinsics``: a file whose K / dist are used as they are (else they are calibrated from the same views).
     ``save_views``: also write the captured images and poses there (a CSV the files backend re-reads).
+    With ``out``, a residuals figure (per-view reprojection and pose error) is written beside it
+    (``<out stem>_residuals.png``, ``figure`` in the report).
     """
     if mode not in MODES:
         raise InputError(f"--mode must be eye-to-hand or eye-in-hand, got '{mode}'.")
@@ -138,6 +140,10 @@ def calibrate(backend: str = "sim", mode: str = "eye-to-hand", n_views: int = 15
     report = result.to_dict()
     if out is not None:
         report["out"] = str(save_calibration(out, result))
+        from lgdkit.figures import calibration_residuals
+
+        figure = Path(report["out"]).with_name(Path(report["out"]).stem + "_residuals.png")
+        report["figure"] = str(calibration_residuals(report, figure))
     if truth is not None:
         report["error_vs_truth"] = truth
     return report

@@ -81,7 +81,7 @@ def _summary(report: dict) -> str:
         e = report["error_vs_truth"]
         lines.append(f"  error vs sim truth: {e['translation_mm']:.2f} mm, {e['rotation_deg']:.3f} deg")
     if "out" in report:
-        lines.append(f"wrote {report['out']}; {next_step(report)}")
+        lines.append(f"wrote {report['out']} and its residuals figure {report['figure']}; {next_step(report)}")
     else:
         lines.append("not saved: pass --out FILE to write the calibration")
     return "\n".join(lines)

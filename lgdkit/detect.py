@@ -27,7 +27,7 @@ import numpy as np
 
 import lgdkit
 from lgdkit import imageio
-from lgdkit.errors import InputError, NotAvailableError
+from lgdkit.errors import InputError
 from lgdkit.tracking import GraspTracker, TrackerConfig
 
 log = logging.getLogger(__name__)
@@ -167,15 +167,14 @@ def depth_at(depth: np.ndarray, grasps: np.ndarray, radius_px: int = DEPTH_WINDO
 # Model and drawing
 
 
-def load(model: Any = "default", device: str = "cpu", text_weights: str | None = None) -> tuple[Any, str]:
-    """``(model, name)``: a name or path is loaded with :func:`lgdkit.load_model`; a model object passes."""
+def load(model: Any = "default", device: str = "auto", text_weights: str | None = None) -> tuple[Any, str]:
+    """``(model, name)``: a name or path is loaded with :func:`lgdkit.load_model` on ``device`` (auto | cpu |
+    cuda | cuda:N); a model object passes."""
     if not isinstance(model, str | os.PathLike):
         return model, str(getattr(model, "name", type(model).__name__))
-    if device == "cuda":
-        import torch
+    from lgdkit.device import resolve_device
 
-        if not torch.cuda.is_available():
-            raise NotAvailableError(f"--device cuda: no CUDA GPU is usable here (torch {torch.__version__}).")
+    device = resolve_device(device)
     # Errors of the model file itself (missing, corrupted, wrong version) come from the loader.
     return lgdkit.load_model(str(model), device=device, text_weights=text_weights), str(model)
 

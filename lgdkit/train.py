@@ -71,6 +71,7 @@ class TrainOptions:
     """Ablation: train (and validate) with every prompt replaced by ""."""
     text_weights: str | None = None
     device: str = "cpu"
+    """auto | cpu | cuda | cuda:N (``lgdkit.device.resolve_device``)."""
     threads: int | None = None
     progress: bool = True
 
@@ -159,9 +160,11 @@ def train(opts: TrainOptions) -> dict:
     rank, world, local_rank = _dist()
     if opts.threads:
         torch.set_num_threads(opts.threads)
-    device = torch.device(opts.device if opts.device != "cuda" else f"cuda:{local_rank}")
-    if opts.device == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device cuda was asked for but no CUDA device is available.")
+    from lgdkit.device import resolve_device
+
+    device = torch.device(resolve_device(opts.device))
+    if device.type == "cuda" and world > 1:  # one GPU per process
+        device = torch.device(f"cuda:{local_rank}")
     run = Path(opts.out)
     ckpt = run / "checkpoint"
     state = None

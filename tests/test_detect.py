@@ -399,3 +399,32 @@ def test_a_stream_logs_no_line_per_frame(tmp_path, caplog, monkeypatch):
     with caplog.at_level("INFO", logger="lgdkit.detect"):
         assert len(list(detect(video, "grasp the box", model=FakeModel()))) == 5
     assert not [r for r in caplog.records if r.getMessage().startswith("frame ")]
+
+
+def test_device_names(monkeypatch):
+    import torch
+
+    from lgdkit.device import resolve_device
+
+    assert resolve_device("cpu") == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == resolve_device(None) == "cpu"
+    with pytest.raises(lgdkit.errors.NotAvailableError, match="no CUDA GPU"):
+        resolve_device("cuda:0")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    assert resolve_device("auto") == resolve_device("cuda") == "cuda:0"
+    assert resolve_device("CUDA:1") == "cuda:1"
+    with pytest.raises(lgdkit.errors.NotAvailableError, match="cuda:0 to cuda:1"):
+        resolve_device("cuda:2")
+    with pytest.raises(InputError, match="auto, cpu, cuda or cuda:N"):
+        resolve_device("gpu")
+
+
+def test_cli_device_auto_is_the_default_and_is_resolved(tmp_path, capsys, fake):
+    path = save(tmp_path / "a.png", scene())
+    assert run_cli(capsys, path, "grasp it", "--json")[0] == 0
+    assert run_cli(capsys, path, "grasp it", "--json", "--device", "cpu")[0] == 0
+    assert fake.loads[0][1] == fake.loads[1][1] and fake.loads[0][1] in ("cpu", "cuda:0")
+    rc, _, err = run_cli(capsys, path, "grasp it", "--device", "tpu")
+    assert rc == 2 and "--device must be auto, cpu, cuda or cuda:N" in err

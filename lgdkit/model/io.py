@@ -116,10 +116,9 @@ def load_model(name_or_path="default", device: str = "cpu", text_weights: str | 
         return ExportedPredictor(name_or_path)  # a TorchScript export: same predict() contract
     model_dir = resolve_model_dir(name_or_path)
     cfg, _ = read_config(model_dir)
-    if device == "cuda" and not torch.cuda.is_available():
-        from lgdkit.errors import InputError
+    from lgdkit.device import resolve_device
 
-        raise InputError("--device cuda was asked for but no CUDA device is available.")
+    device = resolve_device(device)  # auto | cpu | cuda | cuda:N
     model = LGD(cfg, text_weights=text_weights)
     try:
         tensors = load_file(str(model_dir / "model.safetensors"))

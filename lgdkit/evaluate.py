@@ -70,8 +70,11 @@ def failure_kind(top, gts, hit: int | None, target_id: int) -> str:
 
 
 def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
-                   batch_size: int = 64) -> dict:
-    """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``."""
+                   batch_size: int = 64, details: list | None = None) -> dict:
+    """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``.
+
+    ``details``: a list that gets one dict per sample: {"index", "success", "failure" (None on success),
+    "grasp" [x, y, w, h, theta, score] in the original image's pixels}."""
     model.eval()
     t0 = time.perf_counter()
     top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size)
@@ -107,8 +110,14 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             wrong = hit >= 0 and hit != s.target.object_id
             res["wrong"].append(wrong)
             res["wrong_" + split].append(wrong)
-        if not ok:
-            failures[failure_kind(top1[i, :5], prep.gt_all[i], hit, s.target.object_id)] += 1
+        kind = None if ok else failure_kind(top1[i, :5], prep.gt_all[i], hit, s.target.object_id)
+        if kind is not None:
+            failures[kind] += 1
+        if details is not None:
+            scale, px, py = prep.letterbox[prep.image_index[i]]
+            g = top1[i].astype(np.float64)
+            grasp = [(g[0] - px) / scale, (g[1] - py) / scale, g[2] / scale, g[3] / scale, g[4], g[5]]
+            details.append({"index": i, "success": bool(ok), "failure": kind, "grasp": [float(v) for v in grasp]})
     seen, unseen = _rate(res["base"]), _rate(res["new"])
     all_ok = res["base"] + res["new"]
     n = max(1, len(all_ok))
@@ -127,8 +136,12 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
 def evaluate(model="default", data: str = "", steps: int | None = None, samples: int | None = None,
              sampler: str = "ddim", seed: int = 0, format: str | None = None, limit: int | None = None,
              empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
-             show_progress: bool = True) -> dict:
-    """Evaluate ``model`` (a loaded LGD, 'default' or a checkpoint path) on the dataset at ``data``."""
+             show_progress: bool = True, out: str | None = None) -> dict:
+    """Evaluate ``model`` (a loaded LGD, 'default' or a checkpoint path) on the dataset at ``data``.
+
+    ``out``: a folder for the pictures (``lgdkit.figures``): ``failures.png`` (the top-1 outcome breakdown)
+    and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the
+    result lists them."""
     from lgdkit.data.formats import open_dataset
     from lgdkit.prepare import prepare
     from lgdkit.train import Subset
@@ -144,7 +157,12 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     if limit:
         reader = Subset(reader, range(min(limit, len(reader))))
     prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
-    out = score_prepared(model, prep, reader, steps or model.cfg.steps, samples or model.cfg.samples, sampler,
-                         seed)
-    out.update(model=str(name), data=str(data), empty_prompt=empty_prompt)
-    return out
+    details: list | None = [] if out is not None else None
+    res = score_prepared(model, prep, reader, steps or model.cfg.steps, samples or model.cfg.samples, sampler,
+                         seed, details=details)
+    res.update(model=str(name), data=str(data), empty_prompt=empty_prompt)
+    if out is not None:
+        from lgdkit.figures import evaluation_figures
+
+        res["figures"] = evaluation_figures(res, details, reader, prep, out)
+    return res

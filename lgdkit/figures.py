@@ -154,3 +154,34 @@ def calibration_residuals(report: dict, out: str | os.PathLike) -> Path:
                  f"method {report['method']}", fontsize=9)
     fig.tight_layout(rect=(0, 0.04 if skipped else 0, 1, 1))
     return _save(fig, out)
+
+
+def evaluation_figures(res: dict, details: list, reader, prep, out_dir: str | os.PathLike,
+                       per_side: int = 4) -> dict:
+    """``lgdkit eval --out DIR``: ``failures.png`` (:func:`failure_breakdown`) and ``samples.png``, the
+    ``per_side`` most confident successes (best) and most confident failures (worst: the score was high and
+    the grasp wrong), each with its ground-truth grasps (thin, orange), the top-1 grasp (green: success, red:
+    failure) and its prompt, score and outcome. -> {"failures": path, "samples": path}."""
+    from lgdkit.draw import draw_grasps
+    from lgdkit.imageio import read_image
+
+    out_dir = Path(out_dir)
+    paths = {"failures": str(failure_breakdown(res, out_dir / "failures.png"))}
+    ranked = sorted(details, key=lambda d: -d["grasp"][5])
+    best = [d for d in ranked if d["success"]][:per_side]
+    worst = [d for d in ranked if not d["success"]][:per_side]
+    tiles, captions = [], []
+    for d in best + worst:
+        s = reader[d["index"]]
+        img = read_image(s.image)
+        if len(s.grasps):
+            img = draw_grasps(img, np.asarray(s.grasps)[:, :5], color=(255, 170, 0), thickness=1)
+        img = draw_grasps(img, np.asarray([d["grasp"][:5]]), color=(0, 200, 0) if d["success"] else (230, 30, 30))
+        outcome = "success" if d["success"] else d["failure"].replace("_", " ")
+        prompt = s.prompt if len(s.prompt) <= 40 else s.prompt[:37] + "..."
+        tiles.append(img)
+        captions.append(f'"{prompt}"\n{outcome}, score {d["grasp"][5]:.2f}')
+    title = (f"best {len(best)} (confident successes), then worst {len(worst)} (confident failures); "
+             "orange: ground truth")
+    paths["samples"] = str(sample_grid(tiles, captions, out_dir / "samples.png", title=title, cols=per_side))
+    return paths

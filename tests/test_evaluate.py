@@ -62,3 +62,43 @@ def test_fractions_are_exact_so_each_figure_is_rounded_once(tmp_path, monkeypatc
     assert res["failures"]["angle"] == 1 / 6
     for k, v in res["failures"].items():
         assert abs(v * n - round(v * n)) < 1e-12, k
+
+
+def test_out_writes_the_breakdown_and_the_best_worst_grid(blocks, tmp_path, capsys, monkeypatch):
+    import cv2
+
+    from lgdkit.cli import main
+    from lgdkit.evaluate import score_prepared
+    from lgdkit.prepare import prepare
+
+    model = LGD(make_config("tiny"))
+    res = evaluate(model, blocks, samples=4, show_progress=False, out=str(tmp_path / "figs"))
+    assert res["figures"] == {"failures": str(tmp_path / "figs" / "failures.png"),
+                              "samples": str(tmp_path / "figs" / "samples.png")}
+    for path in res["figures"].values():
+        img = cv2.imread(path)
+        assert img is not None and img.std() > 10
+    # the per-sample grasps the grid draws are in the original image's pixels: a model answering each sample's
+    # first ground-truth grasp (in model-input pixels) is drawn exactly on that grasp of the 80 px image
+    import lgdkit.evaluate as ev
+    from lgdkit.data.formats import open_dataset
+
+    reader = open_dataset(make_blocks_dataset(tmp_path / "big", scenes=3, size=80))  # letterboxed 80 -> 64 px
+    prep = prepare(reader, model, show_progress=False)
+
+    def oracle(model, prep, steps, samples, ddpm, seed, batch_size):
+        top = np.concatenate([np.stack([g[0] for g in prep.gt_all]), np.full((len(prep), 1), 0.9)], 1)
+        return top.astype(np.float32), np.repeat(top[:, None, :5], samples, 1).astype(np.float32)
+
+    monkeypatch.setattr(ev, "predict_prepared", oracle)
+    details: list = []
+    score_prepared(model, prep, reader, samples=2, details=details)
+    assert len(details) == len(reader) and all(d["success"] and d["failure"] is None for d in details)
+    for d in details:
+        np.testing.assert_allclose(d["grasp"][:4], reader[d["index"]].grasps[0][:4], atol=1e-3)
+    ckpt = tmp_path / "m"
+    from lgdkit.model.io import write_model_dir
+
+    write_model_dir(model, ckpt)
+    assert main(["eval", "--model", str(ckpt), "--data", blocks, "--samples", "2", "--out", str(tmp_path / "o")]) == 0
+    assert "pictures: " in capsys.readouterr().out and (tmp_path / "o" / "samples.png").is_file()

@@ -25,9 +25,12 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--samples", type=int, default=None, help="grasp samples K per query (default: the model's)")
     p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"], help="ddpm runs all T steps")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="sampler noise seed (default 0)")
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
     p.add_argument("--empty-prompt", action="store_true", help="ablation: replace every prompt by ''")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="also write pictures here: failures.png (why top-1 grasps failed) and samples.png (the "
+                        "most confident successes and failures with their grasps)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -41,7 +44,8 @@ def run(args) -> int:
 
     res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
                    seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
-                   text_weights=args.text_weights, device=args.device, show_progress=not args.quiet)
+                   text_weights=args.text_weights, device=args.device, show_progress=not args.quiet,
+                   out=args.out)
     if args.json:
         print_json(res)
         return 0
@@ -56,4 +60,6 @@ def run(args) -> int:
           f"{f['angle']:.3f}, placement {f['placement']:.3f}; some of the K samples succeeds {_fmt(res['any_of_k'])}")
     for name, r in res["per_source"].items():
         print(f"  source {name}: top-1 {_fmt(r['success'])}, some of the K succeeds {_fmt(r['any_of_k'])} (n={r['n']})")
+    if "figures" in res:
+        print(f"  pictures: {res['figures']['failures']}, {res['figures']['samples']}")
     return 0

@@ -257,7 +257,7 @@ def write_pose_csv(views, folder):
     return folder / "poses.csv"
 
 
-def test_files_backend_through_the_cli_and_the_loader(tmp_path, capsys):
+def test_files_backend_through_the_cli_and_the_loader(tmp_path, capsys, monkeypatch):
     X, _, views = rendered_views("eye-to-hand", 10, seed=7)
     poses = write_pose_csv(views, tmp_path / "shots")
     out = tmp_path / "calib.json"
@@ -276,11 +276,16 @@ def test_files_backend_through_the_cli_and_the_loader(tmp_path, capsys):
         load_calibration(out, expect_profile="iiwa_2f85_sim")
     with pytest.raises(CalibrationError, match="640x480 images, but the camera gives 320x320"):
         load_calibration(out, expect_size=(320, 320))
-    # The same images with K fixed from the file (--intrinsics) agree.
-    rc = main(["calibrate", "--poses", str(poses), "--images", str(tmp_path / "shots"), "--robot", "my_arm",
-               "--intrinsics", str(out), "--json"])
-    assert rc == 0
-    fixed = json.loads(capsys.readouterr().out)
+    # The same images with K fixed from the file (--intrinsics) agree; without --out the calibration is kept in
+    # runs/calibrate/files, then files2.
+    monkeypatch.chdir(tmp_path)
+    for expect in ("files", "files2"):
+        rc = main(["calibrate", "--poses", str(poses), "--images", str(tmp_path / "shots"), "--robot", "my_arm",
+                   "--intrinsics", str(out), "--json"])
+        assert rc == 0
+        fixed = json.loads(capsys.readouterr().out)
+        assert fixed["out"] == f"runs/calibrate/{expect}/calibration.json"
+        assert (tmp_path / fixed["out"]).is_file() and (tmp_path / fixed["figure"]).is_file()
     assert transform_error(np.array(fixed["T_base_camera"]), X)[0] < 2.0
 
 

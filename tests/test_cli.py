@@ -65,3 +65,16 @@ def test_no_suggestion_for_a_far_word(capsys):
     err = capsys.readouterr().err
     assert "unrecognized arguments: --bogus" in err and "did you mean" not in err
     assert err.splitlines()[0].startswith("usage: lgdkit bench latency")  # the verb's own usage
+
+
+def test_run_folders_are_numbered(tmp_path):
+    from lgdkit.runs import latest_run_dir, next_run_dir
+
+    assert next_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd"
+    assert latest_run_dir("train", "lgd", tmp_path) is None
+    (tmp_path / "train" / "lgd").mkdir(parents=True)
+    assert next_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd2"
+    for name in ("lgd2", "lgd10", "lgd_ranked", "lgd05"):  # only lgd<N> counts
+        (tmp_path / "train" / name).mkdir()
+    assert next_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd11"
+    assert latest_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd10"

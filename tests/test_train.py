@@ -238,3 +238,17 @@ def test_training_curves_read_every_record(tmp_path):
     train_recs, val_recs = read_metrics(m)
     assert [r["step"] for r in train_recs] == [1, 2] and val_recs[0]["val"]["unseen"] is None
     assert training_curves(m, tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_cli_without_out_numbers_its_runs_and_resume_takes_the_latest(blocks, tmp_path, capsys, monkeypatch):
+    from lgdkit.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--data", blocks, "--preset", "tiny", "--batch-size", "4", "--threads", "1", "--quiet"]
+    for name in ("lgd", "lgd2"):
+        assert main(argv + ["--max-steps", "1"]) == 0
+        assert f"checkpoint: runs/train/{name}/checkpoint" in capsys.readouterr().out
+    assert main(argv + ["--max-steps", "2", "--resume"]) == 0
+    out = capsys.readouterr().out
+    assert "trained 2 steps" in out and "checkpoint: runs/train/lgd2/checkpoint" in out  # the latest, continued
+    assert sorted(p.name for p in (tmp_path / "runs" / "train").iterdir()) == ["lgd", "lgd2"]

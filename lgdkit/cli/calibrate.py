@@ -18,7 +18,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("action", nargs="?", default="hand-eye", choices=["hand-eye", "board", "intrinsics"],
                    help="hand-eye (default): camera-robot calibration; board: write a printable board; "
                         "intrinsics: camera only, from --images")
-    p.add_argument("--out", default=None, help="output file (board: .png, its spec .json is written beside it)")
+    p.add_argument("--out", default=None, help="output file (board: .png, its spec .json is written beside it, "
+                   "default calib/board.png; a calibration: .json, default runs/calibrate/<backend>N/calibration.json)")
     g = p.add_argument_group("board")
     g.add_argument("--squares", default="7x5", help="columns x rows of squares (default 7x5)")
     g.add_argument("--square-mm", type=float, default=None,
@@ -58,6 +59,8 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("--settle-s", type=float, default=0.5, help="live: wait after each move (default 0.5 s)")
     g.add_argument("--save-views", default=None, help="also write the captured images + poses.csv here")
     g.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    p.epilog = ("Without --out a calibration is written to runs/calibrate/<backend>/calibration.json, numbered "
+                "(<backend>2, ...) so none is overwritten; the command prints the path.")
     p.set_defaults(func=run)
 
 
@@ -144,8 +147,13 @@ def run(args) -> int:
                   + (f"; wrote {report['out']}" if "out" in report else ""))
         return 0
     backend = args.backend or ("files" if args.poses else "sim")
+    out = args.out
+    if out is None:  # every calibration is kept: runs/calibrate/<backend>N/calibration.json
+        from lgdkit.runs import next_run_dir
+
+        out = next_run_dir("calibrate", backend) / "calibration.json"
     report = calibration.calibrate(
-        backend=backend, mode=args.mode, n_views=args.views, out=args.out, seed=args.seed, board=args.board,
+        backend=backend, mode=args.mode, n_views=args.views, out=out, seed=args.seed, board=args.board,
         poses=args.poses, images=args.images, robot_profile=args.robot, method=args.method,
         distortion=args.distortion, intrinsics=args.intrinsics, joint_intrinsics=not args.no_joint_intrinsics,
         robot_backend=args.robot_backend, targets=args.targets, camera=args.camera, settle_s=args.settle_s,

@@ -16,7 +16,9 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--preset", default="cpu", help="model preset: tiny | cpu | paper (default: cpu)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one LGDConfig field (JSON value), e.g. --set lambda_contrastive=0")
-    p.add_argument("--out", default="runs/lgd", help="run directory (checkpoint/, metrics.jsonl)")
+    p.add_argument("--out", default=None, help="run directory (checkpoint/, metrics.jsonl, curves.png); default: "
+                   "runs/train/lgd, numbered lgd2, lgd3, ... so a new run never lands in an old one (--resume: "
+                   "the latest)")
     p.add_argument("--epochs", type=float, default=10.0, help="passes over the training set (default 10)")
     p.add_argument("--max-steps", type=int, default=None, help="optimiser steps; overrides --epochs")
     p.add_argument("--stop-after", type=int, default=None, metavar="STEP",
@@ -65,10 +67,26 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+def run_dir(args) -> str:
+    """--out, else the next runs/train/lgdN (the latest with --resume)."""
+    from lgdkit.errors import InputError
+    from lgdkit.runs import latest_run_dir, next_run_dir
+
+    if args.out is not None:
+        return args.out
+    if args.resume:
+        latest = latest_run_dir("train", "lgd")
+        if latest is None:
+            raise InputError("--resume without --out continues the latest runs/train/lgd*, and there is none.")
+        return str(latest)
+    return str(next_run_dir("train", "lgd"))
+
+
 def run(args) -> int:
     from lgdkit.train import TrainOptions, train
 
-    opts = TrainOptions(data=args.data, out=args.out, preset=args.preset, model_overrides=parse_overrides(args.set),
+    opts = TrainOptions(data=args.data, out=run_dir(args), preset=args.preset,
+                        model_overrides=parse_overrides(args.set),
                         format=args.format, val_data=args.val_data, val_max=args.val_max, epochs=args.epochs,
                         max_steps=args.max_steps, stop_after=args.stop_after,
                         batch_size=args.batch_size, lr=args.lr, seed=args.seed,

@@ -110,3 +110,39 @@ def test_safety_refusals_send_nothing(profile, device):
         with pytest.raises(SafetyError, match="outside its stroke"):
             grip.move(0.2)
         assert device.commands_received == n
+
+
+def test_profile_bus_options_reach_python_can(tmp_path, monkeypatch):
+    """fd, data_bitrate and [can.bus_options] pass through to can.Bus as they are; repeating a key of [can]
+    there is refused."""
+    import can
+
+    from lgdkit.backends.config import robots_dir
+    from lgdkit.errors import BackendError
+
+    text = (robots_dir() / "iiwa_2f85_sim.toml").read_text().replace(
+        'interface = "virtual"', 'interface = "pcan"\nfd = true\ndata_bitrate = 2000000')
+    text = text.replace("heartbeat_timeout_s = 0.5", "heartbeat_timeout_s = 0.5\n\n[can.bus_options]\n"
+                        "f_clock_mhz = 80\nnom_brp = 1\nauto_reset = true")
+    path = tmp_path / "pcan_fd.toml"
+    path.write_text(text.replace("urdf = \"iiwa_2f85.urdf\"", f"urdf = \"{robots_dir() / 'iiwa_2f85.urdf'}\""))
+    prof = load_profile(path)
+    assert prof.can.fd is True and prof.can.data_bitrate == 2_000_000
+    assert prof.can.bus_options == {"f_clock_mhz": 80, "nom_brp": 1, "auto_reset": True}
+    seen = {}
+
+    class Stop(can.CanError):
+        pass
+
+    def bus(**kwargs):
+        seen.update(kwargs)
+        raise Stop("no such adapter here")
+
+    monkeypatch.setattr(can, "Bus", bus)
+    with pytest.raises(BackendError, match="Cannot open CAN interface 'pcan'"):
+        CanGripper(prof).connect()
+    assert seen == {"interface": "pcan", "channel": "lgdkit-gripper", "bitrate": 500_000, "fd": True,
+                    "data_bitrate": 2_000_000, "f_clock_mhz": 80, "nom_brp": 1, "auto_reset": True}
+    prof.can = dataclasses.replace(prof.can, bus_options={"bitrate": 250_000})
+    with pytest.raises(BackendError, match=r"\[can.bus_options\] repeats bitrate"):
+        CanGripper(prof).connect()

@@ -30,7 +30,8 @@ Host rules (``CanGripper``): a command must be acknowledged (a status echoing it
 state is REACHED or HOLDING; the driver never sends a width outside the stroke or a force above the profile's
 maximum (``SafetyError`` first, in ``GripperBackend``).
 
-Any python-can interface works (``[can]`` in the robot profile: interface, channel, bitrate). Tests and the
+Any python-can interface works (``[can]`` in the robot profile: interface, channel, bitrate, fd, data_bitrate,
+and ``[can.bus_options]`` for anything else the interface takes). Tests and the
 simulation use the ``virtual`` interface with ``SimulatedCanGripper``, a device that answers on the bus and
 drives a plant: the kinematic model of ``fake.py`` or, in the sim, the simulated fingers.
 """
@@ -86,12 +87,28 @@ def decode_status(data: bytes) -> tuple[str, int, float, float, int]:
     return STATES.get(st, "fault"), seq, w * WIDTH_UNIT_M, f * FORCE_UNIT_N, faults
 
 
-def _open_bus(interface: str, channel: str, bitrate: int):
+BUS_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate")
+"""python-can arguments that have their own key in ``[can]``; ``bus_options`` may not repeat them."""
+
+
+def _open_bus(interface: str, channel: str, bitrate: int, fd: bool = False, data_bitrate: int | None = None,
+              options: dict | None = None):
+    """A python-can bus: interface, channel, bitrate (not for ``virtual``), CAN FD settings when set, and any
+    further ``options`` (the profile's ``[can.bus_options]``) passed through as they are."""
     import can
 
+    options = dict(options or {})
+    repeated = sorted(set(options) & set(BUS_KEYS))
+    if repeated:
+        raise BackendError(f"[can.bus_options] repeats {', '.join(repeated)}: set it in [can] itself.")
     kwargs = {"interface": interface, "channel": channel}
     if interface != "virtual":
         kwargs["bitrate"] = bitrate
+    if fd:
+        kwargs["fd"] = True
+    if data_bitrate is not None:
+        kwargs["data_bitrate"] = int(data_bitrate)
+    kwargs.update(options)
     try:
         return can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as err:
@@ -123,7 +140,8 @@ class CanGripper(GripperBackend):
         import can
 
         if self._bus is None:
-            self._bus = _open_bus(self.can_cfg.interface, self.channel, self.can_cfg.bitrate)
+            c = self.can_cfg
+            self._bus = _open_bus(c.interface, self.channel, c.bitrate, c.fd, c.data_bitrate, c.bus_options)
         self._notifier = can.Notifier(self._bus, [self._on_message], timeout=0.05)
         deadline = time.monotonic() + self.can_cfg.heartbeat_timeout_s
         while self._last_heartbeat_t is None:

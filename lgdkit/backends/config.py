@@ -90,6 +90,13 @@ class CanConfig:
     """A command not acknowledged by a status frame within this raises GripperTimeoutError."""
     heartbeat_timeout_s: float = 0.5
     """No heartbeat for this long raises HeartbeatLostError."""
+    fd: bool = False
+    """CAN FD (python-can's ``fd``); the gripper's frames stay 8 bytes."""
+    data_bitrate: int | None = None
+    """CAN FD data-phase bitrate (python-can's ``data_bitrate``); None: the interface's default."""
+    bus_options: dict = field(default_factory=dict)
+    """More python-can ``Bus`` keyword arguments for this interface, passed as they are (TOML table
+    ``[can.bus_options]``, e.g. ``receive_own_messages = false``, or pcan's ``f_clock_mhz = 80``)."""
 
 
 @dataclass

@@ -78,3 +78,22 @@ def test_run_folders_are_numbered(tmp_path):
         (tmp_path / "train" / name).mkdir()
     assert next_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd11"
     assert latest_run_dir("train", "lgd", tmp_path) == tmp_path / "train" / "lgd10"
+
+
+def test_every_option_of_every_command_has_help():
+    import argparse
+
+    from lgdkit.cli import build_parser
+
+    missing = []
+
+    def walk(parser, name):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    walk(sub, f"{name} {sub_name}")
+            elif not action.help:
+                missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+
+    walk(build_parser(), "lgdkit")
+    assert not missing, missing

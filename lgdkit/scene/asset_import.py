@@ -22,7 +22,6 @@ import os
 import re
 import shutil
 import zipfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -106,22 +105,6 @@ NEW_CATEGORIES = {
     "hamburger", "salt_shaker", "stapler", "hairbrush", "camera", "tape_dispenser", "remote", "doll",
     "strawberry", "clamp", "watch", "plate", "candle", "thermometer",
 }
-
-
-@contextmanager
-def _quiet_fds():
-    """Silence C-level stdout/stderr (pybullet's V-HACD prints its whole log there)."""
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, null):
-            os.close(fd)
 
 
 class ObjMesh:
@@ -322,12 +305,11 @@ def _write_collision(visual_obj: Path, out: Path, given: ObjMesh | None, T: np.n
         lines += ["f " + " ".join(str(i + 1) for i in tri) for tri in given.tris]
         out.write_text("\n".join(lines) + "\n")
         return
-    import pybullet as p
-    from pybullet_utils.bullet_client import BulletClient
+    from lgdkit.bullet import new_client, quiet_fds
 
-    client = BulletClient(connection_mode=p.DIRECT)
+    client = new_client()
     try:
-        with _quiet_fds():
+        with quiet_fds():  # V-HACD prints its whole log on stdout and stderr
             client.vhacd(str(visual_obj), str(out), str(out.with_suffix(".log")), resolution=50000,
                          maxNumVerticesPerCH=32)
     finally:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lgdkit.errors import UnreachableError
+from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
 log = logging.getLogger(__name__)
 
@@ -197,39 +198,6 @@ def plan_stop(q, dq, ddq, limits: JointLimits, dt_s: float) -> JointTrajectory:
 # --------------------------------------------------------------------------------------------------------
 
 
-def pose_matrix(position, quaternion_xyzw) -> np.ndarray:
-    """4x4 homogeneous transform from a position and an (x, y, z, w) quaternion."""
-    x, y, z, w = (float(v) for v in quaternion_xyzw)
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-    T[:3, 3] = position
-    return T
-
-
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) quaternion of a 3x3 rotation matrix."""
-    R = np.asarray(R, dtype=np.float64)[:3, :3]
-    tr = np.trace(R)
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
 def rotation_error_rad(Ra: np.ndarray, Rb: np.ndarray) -> float:
     """Angle of the rotation taking ``Ra`` to ``Rb``."""
     c = (np.trace(Ra[:3, :3].T @ Rb[:3, :3]) - 1.0) / 2.0
@@ -342,7 +310,7 @@ class Kinematics:
         limits.
         """
         target_pos = list(map(float, T_base_tcp[:3, 3]))
-        target_orn = list(map(float, matrix_to_quaternion(T_base_tcp[:3, :3])))
+        target_orn = list(map(float, R_to_quat_xyzw(T_base_tcp[:3, :3])))
         lo, hi = self.limits.position_min_rad, self.limits.position_max_rad
         seed = np.clip(np.asarray(q_seed, dtype=np.float64), lo, hi)
         n_mov = len(self._movable)

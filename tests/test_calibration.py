@@ -28,9 +28,10 @@ from lgdkit.calibration import (
 from lgdkit.calibration.board import board_corners_m
 from lgdkit.calibration.detect import project_points
 from lgdkit.calibration.pipeline import POSE_CSV_COLUMNS, View
-from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
+from lgdkit.calibration.se3 import inv_T, make_T, transform_error
 from lgdkit.cli import main
 from lgdkit.errors import CalibrationError, InputError
+from lgdkit.se3 import R_to_quat_xyzw, quat_xyzw_to_R
 
 SPEC = BoardSpec()
 K_TRUE = np.array([[520.0, 0.0, 318.5], [0.0, 521.0, 241.2], [0.0, 0.0, 1.0]])

@@ -36,7 +36,8 @@ from lgdkit.backends.base import (
 from lgdkit.backends.can_gripper import CanGripper, SimulatedCanGripper
 from lgdkit.backends.config import RobotProfile
 from lgdkit.errors import BackendError, GripperTimeoutError, InputError
-from lgdkit.motion import pose_matrix, quiet_native_stdout, resolve_urdf
+from lgdkit.motion import quiet_native_stdout, resolve_urdf
+from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
 log = logging.getLogger(__name__)
 
@@ -120,9 +121,7 @@ class SimWorld:
         urdf = resolve_urdf(self.profile.urdf_path)
         try:
             pos = self.T_world_base[:3, 3].tolist()
-            from lgdkit.motion import matrix_to_quaternion
-
-            orn = matrix_to_quaternion(self.T_world_base[:3, :3]).tolist()
+            orn = R_to_quat_xyzw(self.T_world_base[:3, :3]).tolist()
             self.robot = c.loadURDF(urdf, pos, orn, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE)
         finally:
             if urdf != self.profile.urdf_path:

@@ -22,9 +22,10 @@ from lgdkit.calibration.detect import MIN_CORNERS, BoardDetector, estimate_board
 from lgdkit.calibration.handeye import MIN_HAND_EYE_VIEWS, check_mode, frame_names, solve_hand_eye
 from lgdkit.calibration.intrinsics import DISTORTION_MODELS, calibrate_intrinsics
 from lgdkit.calibration.result import CalibrationResult, now_iso
-from lgdkit.calibration.se3 import R_to_quat_xyzw, is_rigid, make_T, quat_xyzw_to_R
+from lgdkit.calibration.se3 import is_rigid, make_T
 from lgdkit.errors import BackendError, CalibrationError, InputError, UnreachableError
 from lgdkit.logutil import progress
+from lgdkit.se3 import R_to_quat_xyzw, quat_xyzw_to_R
 
 log = logging.getLogger(__name__)
 

@@ -26,9 +26,10 @@ from lgdkit.calibration.detect import project_points
 from lgdkit.calibration.handeye import check_mode
 from lgdkit.calibration.pipeline import calibrate_views, collect_views
 from lgdkit.calibration.result import CalibrationResult
-from lgdkit.calibration.se3 import R_to_quat_xyzw, inv_T, make_T, quat_xyzw_to_R, transform_error
+from lgdkit.calibration.se3 import inv_T, make_T, transform_error
 from lgdkit.errors import InputError, SafetyError, UnreachableError
 from lgdkit.motion import quiet_native_stdout
+from lgdkit.se3 import R_to_quat_xyzw, quat_xyzw_to_R
 
 if TYPE_CHECKING:
     from lgdkit.backends.config import RobotProfile

@@ -14,9 +14,9 @@ import numpy as np
 
 from lgdkit.errors import InputError
 from lgdkit.scene import colors
-from lgdkit.scene._math import rpy_to_quat
 from lgdkit.scene.objects import CATEGORIES, footprint_half_xy, half_height, make_parts
 from lgdkit.scene.textures import load_texture, sample_texture_name
+from lgdkit.se3 import rpy_to_quat_xyzw
 
 STYLES = ("randomized", "plain")
 # Objects are placed inside this square (half side, metres) around the workspace centre.
@@ -367,7 +367,7 @@ def _shape_arrays(client, prims, rgba):
         radii=[p.dims[0] if p.shape != "box" else 0.0 for p in prims],
         lengths=[p.dims[1] if p.shape == "cyl" else 0.0 for p in prims],
     )
-    orns = [rpy_to_quat(p.rpy) for p in prims]
+    orns = [rpy_to_quat_xyzw(p.rpy).tolist() for p in prims]
     poss = [list(p.pos) for p in prims]
     col = client.createCollisionShapeArray(**kw, collisionFramePositions=poss, collisionFrameOrientations=orns)
     vis = client.createVisualShapeArray(**kw, visualFramePositions=poss, visualFrameOrientations=orns,
@@ -396,7 +396,7 @@ def _build_asset(client, asset, o: ObjectSpec, top_z: float) -> int:
     vis = client.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual), meshScale=s)
     z = top_z + asset.size_m[2] * o.scale / 2.0 + DROP_HEIGHT_M + o.spawn_z_m
     body = client.createMultiBody(max(asset.mass_kg * o.scale**3, MIN_PART_MASS_KG), col, vis,
-                                  [o.xy_m[0], o.xy_m[1], z], rpy_to_quat((0.0, 0.0, o.yaw_rad)))
+                                  [o.xy_m[0], o.xy_m[1], z], rpy_to_quat_xyzw((0.0, 0.0, o.yaw_rad)).tolist())
     client.changeVisualShape(body, -1, textureUniqueId=client.loadTexture(str(asset.texture)),
                              rgbaColor=[1, 1, 1, 1])
     client.changeDynamics(body, -1, lateralFriction=asset.friction, rollingFriction=0.001, spinningFriction=0.002)
@@ -434,7 +434,7 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
         main = colors.rgba(o.color)
         accent = colors.rgba(o.accent_color) if o.accent_color else main
         tex = load_texture(client, o.texture) if o.texture else -1
-        orn = rpy_to_quat((0.0, 0.0, o.yaw_rad))
+        orn = rpy_to_quat_xyzw((0.0, 0.0, o.yaw_rad)).tolist()
         if cat.mesh:
             path = f"{pybullet_data.getDataPath()}/{cat.mesh}"
             body = client.loadURDF(path, [o.xy_m[0], o.xy_m[1], t.top_z + 0.05 * o.scale], orn,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lgdkit.scene._math import rpy_to_quat
+from lgdkit.se3 import rpy_to_quat_xyzw
 
 
 @dataclass
@@ -85,7 +85,7 @@ def lift_test(client, built, camera, depth: np.ndarray, grasp, target_object_id:
     # finger tips just above the table, or 4 cm below the surface seen at the grasp centre for tall objects
     tip_z = max(top_z + cfg.clearance_m, centre[2] - 0.04)
     base_z = tip_z + 2 * fz + 0.01
-    orn = rpy_to_quat((0.0, 0.0, float(np.arctan2(axis[1], axis[0]))))
+    orn = rpy_to_quat_xyzw((0.0, 0.0, float(np.arctan2(axis[1], axis[0])))).tolist()
     start = [float(centre[0]), float(centre[1]), base_z + cfg.approach_m]
     body, cid = _make_gripper(client, cfg, start, orn, width / 2 + 0.004)
     target = built.body_of[target_object_id]

@@ -35,7 +35,7 @@ class Prim:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounds in the object frame (a conservative box around the rotated primitive)."""
-        from lgdkit.scene._math import rpy_to_matrix
+        from lgdkit.se3 import rpy_to_R
 
         if self.shape == "box":
             half = np.array(self.dims, float)
@@ -43,7 +43,7 @@ class Prim:
             half = np.array([self.dims[0], self.dims[0], self.dims[1] / 2.0])
         else:
             half = np.full(3, self.dims[0], float)
-        R = np.abs(rpy_to_matrix(self.rpy))
+        R = np.abs(rpy_to_R(self.rpy))
         ext = R @ half
         c = np.array(self.pos, float)
         return c - ext, c + ext

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lgdkit.errors import UnreachableError
+from lgdkit.errors import BackendError, UnreachableError
 from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
 log = logging.getLogger(__name__)
@@ -279,7 +279,8 @@ class Kinematics:
                 self._movable.append(j)
         missing = [n for n in joint_names if n not in names]
         if missing or "link:" + tcp_link not in names:
-            raise ValueError(f"URDF {urdf_path} lacks joints {missing} or link {tcp_link}")
+            self.close()
+            raise BackendError(f"The URDF {urdf_path} lacks the joint(s) {missing} or the link {tcp_link!r}.")
         self.joints = [names[n] for n in joint_names]
         self.tcp = names["link:" + tcp_link]
         self.limits = limits

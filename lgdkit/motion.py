@@ -287,6 +287,46 @@ class Kinematics:
         self.position_tol_m = position_tol_m
         self.rotation_tol_rad = rotation_tol_rad
         self._arm_slots = [self._movable.index(j) for j in self.joints]
+        self.reach_m = self._reach_bounds()
+
+    def _reach_bounds(self) -> np.ndarray:
+        """``[dof]``: for each arm joint, an upper bound on the distance from its axis to the tool-centre point
+        over every configuration: the sum of the (rigid) distances from its frame origin to the next arm
+        joint's, and so on to the TCP, along the chain (the triangle inequality)."""
+        self._set(np.zeros(len(self.joints)))
+        origin = {j: np.array(self.client.getLinkState(self.body, j, computeForwardKinematics=True)[4])
+                  for j in self.joints}
+        tcp = np.array(self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4])
+        chain = sorted(self.joints)  # pybullet numbers a parent link before its children
+        bound, total, nxt = {}, 0.0, tcp
+        for j in reversed(chain):
+            total += float(np.linalg.norm(nxt - origin[j]))
+            bound[j] = total
+            nxt = origin[j]
+        return np.array([bound[j] for j in self.joints])
+
+    def tcp_positions(self, qs) -> np.ndarray:
+        """``[N, 3]`` tool-centre-point positions (base frame) for joint angles ``qs`` ``[N, dof]``."""
+        qs = np.asarray(qs, dtype=np.float64)
+        out = np.empty((len(qs), 3))
+        for i, q in enumerate(qs):
+            self._set(q)
+            out[i] = self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4]
+        return out
+
+    def chord_deviation_bound_m(self, dq) -> np.ndarray:
+        """``[M]``: how far the tool-centre point can stray from the straight line between the TCP positions
+        at two configurations ``dq`` ``[M, dof]`` apart, while the joints move along the straight joint-space
+        line between them (revolute joints).
+
+        Along that line ``p(s)``, ``|d2p/ds2| <= sum_jk max(r_j, r_k) |dq_j| |dq_k|`` (each second derivative
+        of the position is a double cross product with unit axes, bounded by the distance from the nearer
+        joint to the TCP, at most ``reach_m``), and a curve strays from its chord by at most 1/8 of the bound
+        on its second derivative.
+        """
+        a = np.abs(np.asarray(dq, dtype=np.float64))
+        r = np.maximum(self.reach_m[:, None], self.reach_m[None, :])
+        return np.einsum("ij,jk,ik->i", a, r, a) / 8.0
 
     def close(self) -> None:
         if self.client is not None:

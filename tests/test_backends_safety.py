@@ -105,3 +105,63 @@ def test_ctrl_c_stops_the_arm_at_rest(robot):
     assert np.all(steps <= arm.limits.velocity_max_rad_s * 1.01)
     # The stop decelerated: it ended within a short distance of the interruption point.
     assert np.max(np.abs(final.positions_rad - traj.positions_rad[stop_at])) < 0.3
+
+
+def _tool_down(x, y, z):
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def _place(arm, q):
+    """Put the fake arm at joint angles q (its state; no trajectory)."""
+    arm._q = np.array(q, dtype=np.float64)
+
+
+def test_workspace_checked_at_every_sample(robot):
+    """The reported case: 9 samples within the velocity limits dip the tool below the floor between the first
+    and the last, the only two an every-8th-sample check looked at."""
+    arm = robot.arm
+    floor = arm.profile.workspace.min_xyz_m[2]
+    q0 = arm.kinematics.ik(_tool_down(0.6, 0.0, floor + 0.012), arm.joint_positions())
+    _place(arm, q0)
+    # The joint-space direction that lowers the tool fastest, scaled to 90 % of a joint's speed limit.
+    eps = 1e-6
+    grad = np.array([(arm.kinematics.fk(q0 + eps * e)[2, 3] - arm.kinematics.fk(q0 - eps * e)[2, 3]) / (2 * eps)
+                     for e in np.eye(7)])
+    step = -grad / np.max(np.abs(grad) / (0.9 * arm.limits.velocity_max_rad_s * arm.dt_s))
+    q = q0 + np.outer([0, 1, 2, 3, 4, 3, 2, 1, 0], step)
+    z = [arm.kinematics.fk(qi)[2, 3] for qi in q]
+    assert z[0] > floor and z[-1] > floor and min(z) < floor - 0.005  # dips more than 5 mm below the floor
+    traj = JointTrajectory(np.arange(9) * arm.dt_s, q, np.gradient(q, arm.dt_s, axis=0), np.zeros_like(q),
+                           arm.dt_s)
+    n = len(arm.commands)
+    with pytest.raises(SafetyError, match=r"at sample [1-7] of 9 .* outside the workspace box"):
+        arm.execute(traj)
+    assert len(arm.commands) == n  # nothing was sent
+
+
+def test_workspace_checked_between_samples(robot):
+    """Both samples inside the box, the motion between them not: the wrist swings the tool through its lowest
+    point (tool-down) between two samples 0.2 s apart, 3 mm below the floor."""
+    arm = robot.arm
+    floor = arm.profile.workspace.min_xyz_m[2]
+    q_mid = arm.kinematics.ik(_tool_down(0.6, 0.0, floor - 0.003), arm.joint_positions())
+    swing = np.zeros(7)
+    swing[5] = 0.3  # joint 6 tilts the tool about the wrist: its TCP is lowest when the tool points down
+    q = np.stack([q_mid - swing, q_mid + swing])
+    z = [arm.kinematics.fk(qi)[2, 3] for qi in q]
+    assert min(z) > floor + 0.003
+    _place(arm, q[0])
+    dt = 0.2  # joint 6 at 3 rad/s, within its 3.14 rad/s
+    traj = JointTrajectory(np.array([0.0, dt]), q, np.tile((q[1] - q[0]) / dt, (2, 1)), np.zeros_like(q), dt)
+    with pytest.raises(SafetyError, match=r"between samples 0 and 1 of 2 .* leave the workspace box"):
+        arm.check_trajectory(traj)
+    # The same swing 10 mm higher is accepted: the bound is not so loose that it refuses motion near the floor.
+    q_high = arm.kinematics.ik(_tool_down(0.6, 0.0, floor + 0.007), q_mid)
+    q2 = np.stack([q_high - swing, q_high + swing])
+    _place(arm, q2[0])
+    assert min(arm.kinematics.fk(qi)[2, 3] for qi in q2) > floor + 0.01
+    arm.check_trajectory(JointTrajectory(np.array([0.0, dt]), q2, np.tile((q2[1] - q2[0]) / dt, (2, 1)),
+                                         np.zeros_like(q2), dt))

@@ -112,3 +112,33 @@ def test_ik_round_trip_on_profile_robot():
             kin.ik(far, home)
     finally:
         kin.close()
+
+
+@pytest.fixture(scope="module")
+def profile_kinematics():
+    from lgdkit.backends.config import load_profile
+
+    prof = load_profile("iiwa_2f85_sim")
+    kin = prof.kinematics()
+    yield prof, kin
+    kin.close()
+
+
+@settings(max_examples=150, deadline=None)
+@given(fractions, st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=DOF, max_size=DOF),
+       st.sampled_from([0.002, 0.01, 0.05, 0.3]))
+def test_chord_deviation_bound_holds(profile_kinematics, fracs, direction, scale):
+    """The bound the workspace check relies on: between two configurations, along the straight joint-space
+    line, the tool never strays from the straight segment between its end positions by more than the bound
+    (measured on 65 points of the motion, at random configurations and steps up to 0.3 rad per joint)."""
+    prof, kin = profile_kinematics
+    lim = prof.joint_limits()
+    q0 = lim.position_min_rad + np.asarray(fracs) * (lim.position_max_rad - lim.position_min_rad)
+    dq = np.asarray(direction) * scale
+    s = np.linspace(0.0, 1.0, 65)
+    P = kin.tcp_positions(q0 + s[:, None] * dq)
+    chord = P[0] + s[:, None] * (P[-1] - P[0])
+    bound = kin.chord_deviation_bound_m(dq[None])[0]
+    # pybullet reports link positions in single precision (steps of 2^-27 m near 1 m): allow 0.2 um for that.
+    assert np.max(np.linalg.norm(P - chord, axis=1)) <= bound + 2e-7
+    assert np.allclose(P[0], kin.fk(q0)[:3, 3])

@@ -4,7 +4,8 @@ A backend family implements the few ``_private`` hooks; the public methods here 
 the robot profile first and refuse what is outside it with ``SafetyError`` (one sentence):
 
 - arm: joint position and velocity limits on every sample of a trajectory, the workspace box on the tool
-  centre point along it, a finite trajectory starting where the arm is;
+  centre point at every sample and between samples (``check_workspace``), a finite trajectory starting where
+  the arm is;
 - gripper: width within the stroke, grip force at most ``max_force_n``, positive speed.
 
 ``ArmBackend.execute`` streams a trajectory at the control rate. Ctrl-C (``KeyboardInterrupt``) during a
@@ -159,7 +160,7 @@ class ArmBackend(_Connectable, ABC):
             raise SafetyError(f"Refused: the tool position ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is outside "
                               f"the workspace box {lo.tolist()}..{hi.tolist()} m.")
 
-    def check_trajectory(self, traj: JointTrajectory, tcp_check_every: int = 8) -> None:
+    def check_trajectory(self, traj: JointTrajectory) -> None:
         """Refuse a trajectory that leaves the joint, speed or workspace limits (``SafetyError``)."""
         q, dq = traj.positions_rad, traj.velocities_rad_s
         if q.ndim != 2 or q.shape[1] != self.limits.dof or dq.shape != q.shape:
@@ -189,8 +190,36 @@ class ArmBackend(_Connectable, ABC):
         here = self.joint_positions()
         if np.max(np.abs(q[0] - here)) > self.profile.arm.tracking_tolerance_rad:
             raise SafetyError("Refused: the trajectory does not start at the arm's current joint positions.")
-        for i in list(range(0, len(q), tcp_check_every)) + [len(q) - 1]:
-            self.check_pose(self.kinematics.fk(q[i]))
+        self.check_workspace(q, traj.dt_s)
+
+    def check_workspace(self, q: np.ndarray, dt_s: float) -> None:
+        """Refuse joint samples ``q`` ``[N, dof]`` that take the tool-centre point out of the workspace box, at
+        a sample or between two.
+
+        Every sample's TCP is checked. Between samples i and i+1 the arm moves along the straight joint-space
+        line, and the TCP strays from the straight segment between their TCP positions by at most
+        ``Kinematics.chord_deviation_bound_m`` (a bound of second order in the step: micrometres at the
+        control rate). The box is convex, so that segment, widened by the bound, stays inside the box when
+        both ends lie that far inside it.
+        """
+        P = self.kinematics.tcp_positions(q)
+        lo, hi = np.array(self.profile.workspace.min_xyz_m), np.array(self.profile.workspace.max_xyz_m)
+        box = f"the workspace box {lo.tolist()}..{hi.tolist()} m"
+        out = ~np.all(np.isfinite(P), axis=1) | np.any((P < lo - 1e-6) | (P > hi + 1e-6), axis=1)
+        if np.any(out):
+            i = int(np.argmax(out))
+            x, y, z = P[i]
+            raise SafetyError(f"Refused: the tool would reach ({x:.3f}, {y:.3f}, {z:.3f}) m at sample {i} of "
+                              f"{len(q)} (t = {i * dt_s:.3f} s), outside {box}.")
+        if len(q) < 2:
+            return
+        dev = self.kinematics.chord_deviation_bound_m(np.diff(q, axis=0))[:, None]
+        seg_lo, seg_hi = np.minimum(P[:-1], P[1:]) - dev, np.maximum(P[:-1], P[1:]) + dev
+        out = np.any((seg_lo < lo - 1e-6) | (seg_hi > hi + 1e-6), axis=1)
+        if np.any(out):
+            k = int(np.argmax(out))
+            raise SafetyError(f"Refused: between samples {k} and {k + 1} of {len(q)} (t = {k * dt_s:.3f} s) the "
+                              f"tool can stray {dev[k, 0] * 1000:.2f} mm from the straight line, and leave {box}.")
 
     def execute(self, traj: JointTrajectory, on_sample=None) -> None:
         """Stream ``traj`` at the control rate after the safety checks.

@@ -7,6 +7,8 @@ import uuid
 import pytest
 
 from lgdkit.backends.can_gripper import (
+    COMMAND_BASE,
+    OP_STOP,
     CanGripper,
     SimulatedCanGripper,
     decode_command,
@@ -23,7 +25,7 @@ from lgdkit.errors import GripperFaultError, GripperTimeoutError, HeartbeatLostE
 def profile():
     prof = load_profile("iiwa_2f85_sim")
     prof.can = dataclasses.replace(prof.can, channel=f"test-{uuid.uuid4().hex[:8]}", ack_timeout_s=0.15,
-                                   heartbeat_timeout_s=0.3)
+                                   status_timeout_s=0.15, heartbeat_timeout_s=0.3)
     prof.gripper = dataclasses.replace(prof.gripper, speed_m_s=1.0, settle_timeout_s=1.0)
     return prof
 
@@ -110,3 +112,110 @@ def test_safety_refusals_send_nothing(profile, device):
         with pytest.raises(SafetyError, match="outside its stroke"):
             grip.move(0.2)
         assert device.commands_received == n
+
+
+# -- what docs/robot.md promises when the device stops answering or faults ------------------------------
+def test_stale_status_is_a_timeout(profile, device):
+    """The device hangs (no status, no acknowledgement) while its heartbeat task runs: the last status it sent
+    is not returned as if it were current."""
+    with CanGripper(profile) as grip:
+        assert grip.open().state == "reached"
+        device.respond = False
+        time.sleep(profile.can.status_timeout_s + 0.1)
+        with pytest.raises(GripperTimeoutError, match="sent no status for"):
+            grip.status()
+        with pytest.raises(GripperTimeoutError, match="sent no status for"):
+            grip.width()
+        device.respond = True
+        time.sleep(0.1)
+        assert grip.status().state == "reached"
+
+
+def test_fault_bits_raise_from_status_and_width(profile, device):
+    with CanGripper(profile) as grip:
+        grip.open(0.06)
+        device.faults = 0x04 | 0x10
+        time.sleep(0.08)  # a few status periods
+        with pytest.raises(GripperFaultError, match="encoder, undervoltage"):
+            grip.status()
+        with pytest.raises(GripperFaultError, match="encoder, undervoltage"):
+            grip.width()
+        assert grip.reset().faults == ()
+        assert grip.width() == pytest.approx(0.06, abs=2e-4)
+
+
+def test_reset_reports_a_fault_that_persists(profile, device):
+    with CanGripper(profile) as grip:
+        device.faults = device.persistent_faults = 0x02  # overheated: RESET is acknowledged, the fault stays
+        with pytest.raises(GripperFaultError, match="overtemperature"):
+            grip.reset()
+        device.persistent_faults = 0
+        assert grip.reset().faults == ()
+
+
+class _BusTap:
+    """A second node on the virtual bus that records the host's COMMAND frames (an independent observer)."""
+
+    def __init__(self, profile):
+        import can
+
+        self.bus = can.Bus(interface="virtual", channel=profile.can.channel)
+        self.command_id = COMMAND_BASE + profile.can.node_id
+
+    def opcodes(self) -> list[int]:
+        ops = []
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            if msg.arbitration_id == self.command_id:
+                ops.append(msg.data[0])
+        return ops
+
+    def close(self):
+        self.bus.shutdown()
+
+
+def _slow_close_until(profile, device, width_m: float, then):
+    """Close at 20 mm/s; once the fingers pass ``width_m``, ``then()`` breaks something. Returns the error
+    raised by the move and the finger width when it was raised."""
+    profile.gripper = dataclasses.replace(profile.gripper, settle_timeout_s=6.0)
+    fired = []
+
+    def idle():
+        if not fired and device.plant.width_m < width_m:
+            fired.append(True)
+            then()
+        time.sleep(0.001)
+
+    with CanGripper(profile, idle=idle) as grip:
+        grip.open()
+        tap = _BusTap(profile)
+        try:
+            with pytest.raises(Exception) as info:
+                grip.close(speed_m_s=0.02)
+            at = device.plant.width_m
+            time.sleep(0.3)  # 6 mm more if the fingers kept closing
+            return info.value, at, device.plant.width_m, tap.opcodes()
+        finally:
+            tap.close()
+
+
+def test_heartbeat_lost_mid_move_sends_stop(profile, device):
+    """The reported case: the heartbeat stopped during a close and the fingers kept closing (73.9 -> 63.9 mm)."""
+    err, at, later, ops = _slow_close_until(profile, device, 0.074, lambda: setattr(device, "heartbeat_enabled",
+                                                                                     False))
+    assert isinstance(err, HeartbeatLostError)
+    assert OP_STOP in ops and device.opcodes_received[-1] == OP_STOP
+    assert at > 0.055 and abs(later - at) < 5e-4  # stopped where the error was raised, not at 0 mm
+
+
+def test_fault_mid_move_sends_stop(profile, device):
+    err, at, later, ops = _slow_close_until(profile, device, 0.074, lambda: setattr(device, "faults", 0x01))
+    assert isinstance(err, GripperFaultError) and "overcurrent" in str(err)
+    assert OP_STOP in ops and device.opcodes_received[-1] == OP_STOP
+    assert at > 0.06 and abs(later - at) < 5e-4
+
+
+def test_stale_status_mid_move_sends_stop(profile, device):
+    """A device that stops answering mid-move: a timeout, and STOP goes out on the bus anyway."""
+    err, _, _, ops = _slow_close_until(profile, device, 0.074, lambda: setattr(device, "respond", False))
+    assert isinstance(err, GripperTimeoutError) and "sent no status" in str(err)
+    assert ops[-1] == OP_STOP

@@ -23,12 +23,21 @@ Protocol (CAN 2.0A, 11-bit identifiers, little-endian fields, node id ``N`` = 1.
 
 ``HEARTBEAT`` gripper -> host, id ``0x700 + N``, 1 byte ``0x05`` (operational), every 100 ms.
 
-Host rules (``CanGripper``): a command must be acknowledged (a status echoing its sequence number) within
-``ack_timeout_s`` or ``GripperTimeoutError``; while connected, a heartbeat older than
-``heartbeat_timeout_s`` raises ``HeartbeatLostError`` on the next call; any fault bit raises
-``GripperFaultError`` naming the faults (send RESET with ``reset()`` to clear them). A move completes when the
-state is REACHED or HOLDING; the driver never sends a width outside the stroke or a force above the profile's
-maximum (``SafetyError`` first, in ``GripperBackend``).
+Host rules (``CanGripper``), the same in docs/robot.md:
+
+- a command must be acknowledged (a status echoing its sequence number) within ``ack_timeout_s`` or
+  ``GripperTimeoutError``;
+- a status is used only while it is fresh: one older than ``status_timeout_s`` means the device stopped
+  answering, and ``status()``, ``width()`` and a move raise ``GripperTimeoutError`` instead of returning it;
+- while connected, a heartbeat older than ``heartbeat_timeout_s`` raises ``HeartbeatLostError`` on the next
+  call;
+- any fault bit (or the FAULT state) raises ``GripperFaultError`` naming the faults, from ``status()``,
+  ``width()``, a move and ``reset()`` alike (``reset()`` sends RESET to clear them);
+- once a MOVE is sent, any failure before it completes (lost heartbeat, a fault, a stale status, no
+  acknowledgement, the settle timeout, Ctrl-C) sends STOP before the error propagates, so the fingers do
+  not keep closing;
+- a move completes when the state is REACHED or HOLDING; the driver never sends a width outside the stroke
+  or a force above the profile's maximum (``SafetyError`` first, in ``GripperBackend``).
 
 Any python-can interface works (``[can]`` in the robot profile: interface, channel, bitrate). Tests and the
 simulation use the ``virtual`` interface with ``SimulatedCanGripper``, a device that answers on the bus and
@@ -185,14 +194,26 @@ class CanGripper(GripperBackend):
             raise HeartbeatLostError(f"The CAN gripper (node {self.node_id}) stopped sending its heartbeat "
                                      f"({age:.2f} s since the last one).")
 
-    def _latest(self) -> tuple:
+    def _fresh(self) -> tuple:
+        """The latest status frame, if it is fresh and reports no fault (else the error, one sentence)."""
         with self._lock:
             msg = self._status_msg
         if msg is None:
             raise GripperTimeoutError(f"No status frame from the CAN gripper (node {self.node_id}) yet.")
-        if msg[4]:
-            raise GripperFaultError(f"The CAN gripper reports a fault: {', '.join(fault_names(msg[4]))}.")
+        age = time.monotonic() - msg[5]
+        if age > self.can_cfg.status_timeout_s:
+            raise GripperTimeoutError(f"The CAN gripper (node {self.node_id}) sent no status for {age:.2f} s "
+                                      f"(status_timeout_s is {self.can_cfg.status_timeout_s:.2f} s).")
+        self._raise_faults(msg)
         return msg
+
+    def _raise_faults(self, msg: tuple) -> None:
+        state, faults = msg[0], msg[4]
+        if faults:
+            raise GripperFaultError(f"The CAN gripper reports a fault: {', '.join(fault_names(faults))} "
+                                    f"(clear it with reset()).")
+        if state == "fault":
+            raise GripperFaultError("The CAN gripper is in its FAULT state (no fault bits set).")
 
     def _wait_ack(self, sent: tuple[int, float], what: str = "a command") -> tuple:
         """The first status frame echoing the command's sequence number, received after it was sent."""
@@ -212,26 +233,28 @@ class CanGripper(GripperBackend):
     # -- GripperBackend ----------------------------------------------------------------------------------
     def _move(self, width_m: float, speed_m_s: float, force_n: float) -> GripperStatus:
         self._check_alive()
-        self._wait_ack(self._send(OP_MOVE, width_m, speed_m_s, force_n))
-        deadline = time.monotonic() + self.cfg.settle_timeout_s
-        while True:
-            self._check_alive()
-            state, _, width, force, _, _ = self._latest()
-            if state in ("reached", "holding"):
-                return GripperStatus(state, width, force)
-            if time.monotonic() > deadline:
-                self.stop_motion()
-                raise GripperTimeoutError(f"The CAN gripper did not finish its move within "
-                                          f"{self.cfg.settle_timeout_s:.1f} s (at {width * 1000:.1f} mm).")
-            self.idle()
+        sent = self._send(OP_MOVE, width_m, speed_m_s, force_n)
+        try:
+            self._wait_ack(sent)
+            deadline = time.monotonic() + self.cfg.settle_timeout_s
+            while True:
+                self._check_alive()
+                state, _, width, force, _, _ = self._fresh()
+                if state in ("reached", "holding"):
+                    return GripperStatus(state, width, force)
+                if time.monotonic() > deadline:
+                    raise GripperTimeoutError(f"The CAN gripper did not finish its move within "
+                                              f"{self.cfg.settle_timeout_s:.1f} s (at {width * 1000:.1f} mm).")
+                self.idle()
+        except BaseException as err:  # the fingers may still be moving: hold them where they are
+            log.warning("CAN gripper move failed, sending STOP: %s", err or type(err).__name__)
+            self.stop_motion()
+            raise
 
     def _status(self) -> GripperStatus:
         self._check_alive()
-        with self._lock:
-            msg = self._status_msg
-        if msg is None:
-            raise GripperTimeoutError(f"No status frame from the CAN gripper (node {self.node_id}) yet.")
-        return GripperStatus(msg[0], msg[2], msg[3], fault_names(msg[4]))
+        state, _, width, force, faults, _ = self._fresh()
+        return GripperStatus(state, width, force, fault_names(faults))
 
     def stop_motion(self) -> None:
         """STOP: hold at the current width (best effort, no acknowledgement awaited)."""
@@ -246,6 +269,7 @@ class CanGripper(GripperBackend):
         self._require()
         self._check_alive()
         msg = self._wait_ack(self._send(OP_RESET), "RESET")
+        self._raise_faults(msg)  # a fault still present is re-reported
         return GripperStatus(msg[0], msg[2], msg[3], fault_names(msg[4]))
 
 
@@ -255,7 +279,8 @@ class SimulatedCanGripper:
     ``plant`` implements ``apply(target_m, speed_m_s, force_n)``, ``advance(dt_s)`` and
     ``read() -> (width_m, force_n, settled)`` (``fake.KinematicGripperModel`` by default; the sim passes its
     fingers). Test hooks: ``faults`` (bits reported in every status), ``heartbeat_enabled``, ``respond``
-    (False: commands are ignored and no status is sent, as if the device hung while its heartbeat task runs).
+    (False: commands are ignored and no status is sent, as if the device hung while its heartbeat task runs),
+    ``opcodes_received`` (every command's opcode, in order), ``persistent_faults`` (bits RESET cannot clear).
     """
 
     def __init__(self, channel: str, node_id: int = 1, interface: str = "virtual", plant=None,
@@ -268,9 +293,11 @@ class SimulatedCanGripper:
         self.stroke_m, self.max_force_n = stroke_m, max_force_n
         self.status_period_s, self.heartbeat_period_s, self.tick_s = status_period_s, heartbeat_period_s, tick_s
         self.faults = 0
+        self.persistent_faults = 0
         self.heartbeat_enabled = True
         self.respond = True
         self.commands_received = 0
+        self.opcodes_received: list[int] = []
         self._seq = 0
         self._state = "idle"
         self._target_m = None
@@ -330,6 +357,7 @@ class SimulatedCanGripper:
             return
         self.commands_received += 1
         op, seq, width, speed, force = decode_command(msg.data)
+        self.opcodes_received.append(op)
         self._seq = seq
         if op == OP_MOVE and not self.faults:
             if width > self.stroke_m + 1e-9 or force > self.max_force_n or speed <= 0:
@@ -342,7 +370,7 @@ class SimulatedCanGripper:
             self._target_m = w
             self.plant.apply(w, 0.1, 0.0)
         elif op == OP_RESET:
-            self.faults = 0
+            self.faults = self.persistent_faults
         self._send_status()
 
     def _run(self) -> None:

@@ -303,3 +303,9 @@ def test_a_nan_force_limit_no_longer_lets_120_n_through(tmp_path):
             create_robot("fake", profile=str(path))
     finally:
         path.unlink()
+
+
+def test_checked_limits_cannot_be_reassigned():
+    prof = load_profile("iiwa_2f85_sim")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        prof.gripper.max_force_n = float("nan")

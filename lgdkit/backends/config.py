@@ -4,8 +4,9 @@
 Each table of the file fills one dataclass below; unknown keys are refused so that a typo is not silently
 ignored. Paths inside a profile (the URDF) are relative to the profile's directory.
 
-Every value is checked when a section is built (from a file, in code, or by ``dataclasses.replace``), by one
-mechanism: each field declares its type through its annotation and its range through ``limit(...)``
+Every value is checked when a section is built (from a file, in code, or by ``dataclasses.replace``;
+sections are frozen, so a checked value is not reassigned later), by one mechanism: each field declares its
+type through its annotation and its range through ``limit(...)``
 (``gt``/``ge``/``lt``/``le``, a length, a matrix shape, allowed choices). Numbers must be finite; a wrong
 type, a NaN, an out-of-range value or a list of the wrong length is a ``BackendError`` of one sentence that
 names the key (``gripper.stroke_m must be a number ..., got '85 mm'``). Rules that tie fields together (the
@@ -167,7 +168,8 @@ class _Section:
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
             key = f"{self.SECTION}.{f.name}"
-            setattr(self, f.name, _coerce(getattr(self, f.name), hints[f.name], key, dict(f.metadata)))
+            # Sections are frozen (a checked limit cannot be reassigned; dataclasses.replace checks again).
+            object.__setattr__(self, f.name, _coerce(getattr(self, f.name), hints[f.name], key, dict(f.metadata)))
         self._check()
 
     def _check(self) -> None:
@@ -179,7 +181,7 @@ class _Section:
 # --------------------------------------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True)
 class ArmConfig(_Section):
     """The arm: description, joints, limits (all per joint, radians) and motion settings."""
 
@@ -226,7 +228,7 @@ class ArmConfig(_Section):
                                    f"[{lo:g}, {hi:g}] rad (the home pose is outside the joint limits).")
 
 
-@dataclass
+@dataclass(frozen=True)
 class WorkspaceConfig(_Section):
     """The box the tool-centre point must stay in, in the robot's base frame (metres)."""
 
@@ -243,7 +245,7 @@ class WorkspaceConfig(_Section):
                                    f"{axis} has {lo:g} >= {hi:g} m (the box must have a positive volume).")
 
 
-@dataclass
+@dataclass(frozen=True)
 class GripperConfig(_Section):
     """The parallel gripper."""
 
@@ -268,7 +270,7 @@ class GripperConfig(_Section):
                                f"({self.max_force_n:g} N).")
 
 
-@dataclass
+@dataclass(frozen=True)
 class CanConfig(_Section):
     """The CAN gripper (``lgdkit.backends.can_gripper``): any python-can interface."""
 
@@ -295,7 +297,7 @@ def _rigid(T: np.ndarray, tol: float = 1e-4) -> bool:
             and np.allclose(T[3], [0, 0, 0, 1], atol=tol))
 
 
-@dataclass
+@dataclass(frozen=True)
 class CameraConfig(_Section):
     """The camera. In the simulation, ``source = "scene"`` samples it like the data generator does."""
 
@@ -324,7 +326,7 @@ class CameraConfig(_Section):
             raise BackendError("camera.K must be an intrinsic matrix: fx > 0, fy > 0, K[1][0] = 0, last row 0 0 1.")
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimConfig(_Section):
     """pybullet settings."""
 

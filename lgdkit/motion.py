@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lgdkit.errors import UnreachableError
+from lgdkit.errors import BackendError, UnreachableError
+from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
 log = logging.getLogger(__name__)
 
@@ -197,39 +198,6 @@ def plan_stop(q, dq, ddq, limits: JointLimits, dt_s: float) -> JointTrajectory:
 # --------------------------------------------------------------------------------------------------------
 
 
-def pose_matrix(position, quaternion_xyzw) -> np.ndarray:
-    """4x4 homogeneous transform from a position and an (x, y, z, w) quaternion."""
-    x, y, z, w = (float(v) for v in quaternion_xyzw)
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-    T[:3, 3] = position
-    return T
-
-
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) quaternion of a 3x3 rotation matrix."""
-    R = np.asarray(R, dtype=np.float64)[:3, :3]
-    tr = np.trace(R)
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
 def rotation_error_rad(Ra: np.ndarray, Rb: np.ndarray) -> float:
     """Angle of the rotation taking ``Ra`` to ``Rb``."""
     c = (np.trace(Ra[:3, :3].T @ Rb[:3, :3]) - 1.0) / 2.0
@@ -311,13 +279,54 @@ class Kinematics:
                 self._movable.append(j)
         missing = [n for n in joint_names if n not in names]
         if missing or "link:" + tcp_link not in names:
-            raise ValueError(f"URDF {urdf_path} lacks joints {missing} or link {tcp_link}")
+            self.close()
+            raise BackendError(f"The URDF {urdf_path} lacks the joint(s) {missing} or the link {tcp_link!r}.")
         self.joints = [names[n] for n in joint_names]
         self.tcp = names["link:" + tcp_link]
         self.limits = limits
         self.position_tol_m = position_tol_m
         self.rotation_tol_rad = rotation_tol_rad
         self._arm_slots = [self._movable.index(j) for j in self.joints]
+        self.reach_m = self._reach_bounds()
+
+    def _reach_bounds(self) -> np.ndarray:
+        """``[dof]``: for each arm joint, an upper bound on the distance from its axis to the tool-centre point
+        over every configuration: the sum of the (rigid) distances from its frame origin to the next arm
+        joint's, and so on to the TCP, along the chain (the triangle inequality)."""
+        self._set(np.zeros(len(self.joints)))
+        origin = {j: np.array(self.client.getLinkState(self.body, j, computeForwardKinematics=True)[4])
+                  for j in self.joints}
+        tcp = np.array(self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4])
+        chain = sorted(self.joints)  # pybullet numbers a parent link before its children
+        bound, total, nxt = {}, 0.0, tcp
+        for j in reversed(chain):
+            total += float(np.linalg.norm(nxt - origin[j]))
+            bound[j] = total
+            nxt = origin[j]
+        return np.array([bound[j] for j in self.joints])
+
+    def tcp_positions(self, qs) -> np.ndarray:
+        """``[N, 3]`` tool-centre-point positions (base frame) for joint angles ``qs`` ``[N, dof]``."""
+        qs = np.asarray(qs, dtype=np.float64)
+        out = np.empty((len(qs), 3))
+        for i, q in enumerate(qs):
+            self._set(q)
+            out[i] = self.client.getLinkState(self.body, self.tcp, computeForwardKinematics=True)[4]
+        return out
+
+    def chord_deviation_bound_m(self, dq) -> np.ndarray:
+        """``[M]``: how far the tool-centre point can stray from the straight line between the TCP positions
+        at two configurations ``dq`` ``[M, dof]`` apart, while the joints move along the straight joint-space
+        line between them (revolute joints).
+
+        Along that line ``p(s)``, ``|d2p/ds2| <= sum_jk max(r_j, r_k) |dq_j| |dq_k|`` (each second derivative
+        of the position is a double cross product with unit axes, bounded by the distance from the nearer
+        joint to the TCP, at most ``reach_m``), and a curve strays from its chord by at most 1/8 of the bound
+        on its second derivative.
+        """
+        a = np.abs(np.asarray(dq, dtype=np.float64))
+        r = np.maximum(self.reach_m[:, None], self.reach_m[None, :])
+        return np.einsum("ij,jk,ik->i", a, r, a) / 8.0
 
     def close(self) -> None:
         if self.client is not None:
@@ -342,7 +351,7 @@ class Kinematics:
         limits.
         """
         target_pos = list(map(float, T_base_tcp[:3, 3]))
-        target_orn = list(map(float, matrix_to_quaternion(T_base_tcp[:3, :3])))
+        target_orn = list(map(float, R_to_quat_xyzw(T_base_tcp[:3, :3])))
         lo, hi = self.limits.position_min_rad, self.limits.position_max_rad
         seed = np.clip(np.asarray(q_seed, dtype=np.float64), lo, hi)
         n_mov = len(self._movable)

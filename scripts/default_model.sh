@@ -4,6 +4,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 L=".venv/bin/lgdkit"
+# The last stages train on the realistic world, made of the mesh asset library (issue 15).
+ASSETS="${LGDKIT_ASSETS:-assets}"
+if ! $L --quiet data assets check "$ASSETS" > /dev/null; then
+    echo "default_model.sh: no asset library at $ASSETS: run 'bash scripts/get_assets.sh $ASSETS' first" \
+         "(needs apt and GitHub once; docs/formats.md, 'Asset libraries'), or set LGDKIT_ASSETS." >&2
+    exit 2
+fi
 train=(--data data/train --preset cpu --out runs/default --batch-size 64 --lr 1e-3 --warmup-steps 300
        --ckpt-every 250 --val-every 2000 --threads 1)
 $L data generate data/train --scenes 10000 --seed 0 --split base --workers 2
@@ -47,4 +54,18 @@ $L train --data data/train_all --init runs/fine --stage scorer --set samples=32 
 $L data generate data/val2 --scenes 2500 --seed 4000 --split all --workers 2
 $L eval --model runs/fine_scorer --data data/val2 --json | tee runs/default_eval_val2.json
 $L eval --model runs/fine_scorer --data data/test --json | tee runs/default_eval.json
-.venv/bin/python -m lgdkit.model.io runs/fine_scorer lgdkit/assets/default 32   # fp16, default K = 32
+# 10. the realistic world (issue 15): real-object meshes, photographic tables, oblique and closer cameras;
+#     1,500 steps from stage 9 on its 6,000 base scenes, selected on its own validation seeds and the real images
+W=(--assets "$ASSETS" --asset-prob 0.6 --max-tilt 45 --camera-dist 0.30 0.55)
+$L data generate data/rw_val --scenes 400 --seed 8000 --split all --workers 2 "${W[@]}"
+$L data generate data/rw_test --scenes 300 --seed 7000 --split all --workers 2 "${W[@]}"
+$L data generate data/rw_train --scenes 6000 --seed 6000 --split base --distractors all --workers 2 "${W[@]}"
+$L train --data data/rw_train --init runs/fine_scorer --out runs/rw --batch-size 64 --lr 3e-4 --warmup-steps 200 \
+    --max-steps 1500 --ckpt-every 250 --val-data data/rw_val --val-every 500 --threads 2 \
+    $([ -f runs/rw/checkpoint/config.json ] && echo --resume)
+# 11. its learned ranking
+$L train --data data/rw_train --init runs/rw --stage scorer --set samples=32 --out runs/rw_scorer \
+    --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/rw_val --val-every 200 --ckpt-every 200 --threads 2 \
+    $([ -f runs/rw_scorer/checkpoint/config.json ] && echo --resume)
+for d in rw_val rw_test test; do $L eval --model runs/rw_scorer --data data/$d --json | tee runs/rw_eval_$d.json; done
+.venv/bin/python -m lgdkit.model.io runs/rw_scorer lgdkit/assets/default 32   # fp16, default K = 32

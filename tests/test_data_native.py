@@ -2,6 +2,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from lgdkit.data.native import (
     MANIFEST_FILE,
@@ -11,7 +13,7 @@ from lgdkit.data.native import (
     decode_seg,
     encode_seg,
 )
-from lgdkit.errors import DataFormatError
+from lgdkit.errors import DataFormatError, InputError
 
 INFO = {"generator_version": "test", "seed": 3, "image_size": [48, 64],
         "category_split": {"base": ["mug"], "new": ["knife"]}, "heldout_templates": ["t9"]}
@@ -199,3 +201,150 @@ def test_sigkill_mid_run_then_resume(tmp_path):
     ds = NativeDataset(root)
     assert ds.validate() == {"scenes": n + 1, "samples": 2 * (n + 1)}
     assert sorted(ds.scenes) == [f"s{k:04d}" for k in range(n + 1)]
+
+
+# ------------------------------------------------------------------------------ paths stay inside the dataset
+@pytest.fixture(scope="module")
+def linked_root(tmp_path_factory):
+    """A one-scene dataset with a symlink out of it (``images/out.png``, ``link/``) and one inside it (``in/``)."""
+    base = tmp_path_factory.mktemp("linked")
+    outside = base / "outside"
+    outside.mkdir()
+    (outside / "secret.png").write_bytes(b"x")
+    root = base / "ds"
+    write(root, 1)
+    (root / "images" / "out.png").symlink_to(outside / "secret.png")
+    (root / "link").symlink_to(outside, target_is_directory=True)
+    (root / "in").symlink_to(root / "images", target_is_directory=True)
+    return root
+
+
+def leaves_root(parts: list[str]) -> bool:
+    """Independent model of where a relative path leads: ``..`` above the root, or through a link out."""
+    if parts and parts[0].startswith("/"):
+        return True
+    stack: list[str] = []
+    for c in parts:
+        if c == "..":
+            if not stack:
+                return True
+            stack.pop()
+        elif c in (".", ""):
+            continue
+        else:
+            stack.append(c)
+            if stack in (["link"], ["images", "out.png"], ["in", "out.png"]):
+                return True
+    return not stack  # the root itself is no file
+
+
+def _with_path(root, key: str, value: str, where: str) -> None:
+    name = SCENES_FILE if where == "scene" else MANIFEST_FILE
+    lines = (root / name).read_text().splitlines()
+    rec = json.loads(lines[0])
+    rec[key] = value
+    (root / name).write_text("\n".join([json.dumps(rec)] + lines[1:]) + "\n")
+
+
+path_parts = st.lists(st.sampled_from(["images", "s0000.png", "..", ".", "link", "in", "out.png", "secret.png",
+                                       "/etc", "depth", "x"]), min_size=1, max_size=6)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(parts=path_parts, key_where=st.sampled_from([("image", "scene"), ("seg", "scene"), ("depth", "scene"),
+                                                     ("image", "manifest"), ("depth", "manifest")]))
+def test_any_path_leading_out_of_the_dataset_is_refused(linked_root, parts, key_where):
+    key, where = key_where
+    backup = {n: (linked_root / n).read_bytes() for n in (SCENES_FILE, MANIFEST_FILE)}
+    try:
+        _with_path(linked_root, key, "/".join(parts), where)
+        if leaves_root(parts):
+            with pytest.raises(DataFormatError, match=f"'{key}' path .* leads outside the dataset folder"):
+                NativeDataset(linked_root)
+        else:
+            NativeDataset(linked_root)
+    finally:
+        for n, data in backup.items():
+            (linked_root / n).write_bytes(data)
+
+
+@pytest.mark.parametrize("value", ["/etc/passwd", "../../etc/passwd", "images/out.png", "link/secret.png"])
+def test_absolute_dotdot_and_symlinked_paths_are_refused_before_show(linked_root, value, tmp_path):
+    from lgdkit.data.inspect import show_sample
+
+    backup = (linked_root / MANIFEST_FILE).read_bytes()
+    try:
+        _with_path(linked_root, "image", value, "manifest")
+        with pytest.raises(DataFormatError, match="leads outside the dataset folder"):
+            show_sample(linked_root, index=0, out=tmp_path / "s.png")
+    finally:
+        (linked_root / MANIFEST_FILE).write_bytes(backup)
+
+
+# ------------------------------------------------------------------------------ one writer, our folders only
+def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
+    root = tmp_path / "ds"
+    with NativeWriter(root, INFO) as w:
+        w.write_scene(*make_scene(0)[:5])
+        with pytest.raises(InputError, match="being written by another lgdkit process"):
+            NativeWriter(root, INFO)
+        with pytest.raises(InputError, match="being written"):
+            NativeWriter(root, INFO, resume=False)  # would have emptied the index files under the writer
+    with NativeWriter(root, INFO) as w:  # released by close()
+        w.write_scene(*make_scene(1)[:5])
+    assert NativeDataset(root).validate() == {"scenes": 2, "samples": 4}
+
+
+HOLDER = """
+import sys, time
+sys.path.insert(0, {tests!r})
+from test_data_native import INFO
+from lgdkit.data.native import NativeWriter
+w = NativeWriter({root!r}, INFO)
+print("locked", flush=True)
+time.sleep(60)
+"""
+
+
+def test_the_lock_goes_with_a_killed_writer(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = tmp_path / "ds"
+    child = subprocess.Popen([sys.executable, "-c", HOLDER.format(tests=str(Path(__file__).parent), root=str(root))],
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "locked"
+        with pytest.raises(InputError, match="being written by another lgdkit process"):
+            NativeWriter(root, INFO)
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+    with NativeWriter(root, INFO) as w:  # the kernel dropped the dead writer's lock
+        w.write_scene(*make_scene(0)[:5])
+
+
+@pytest.mark.parametrize("setup, message", [
+    (lambda r: (r / "info.json").write_text('{"name": "my project", "version": 3}'), "not an lgdkit dataset's"),
+    (lambda r: (r / "info.json").write_text("not json"), "not an lgdkit dataset's"),
+    (lambda r: (r / "thesis.tex").write_text("years of work"), "not an lgdkit dataset"),
+])
+def test_a_folder_that_is_not_an_lgdkit_dataset_is_refused_untouched(tmp_path, setup, message):
+    root = tmp_path / "mine"
+    root.mkdir()
+    setup(root)
+    before = {p.name: p.read_bytes() for p in root.iterdir()}
+    with pytest.raises(InputError, match=message):
+        NativeWriter(root, INFO)
+    after = {p.name: p.read_bytes() for p in root.iterdir() if p.name != ".lgdkit-write.lock"}
+    assert after == before
+
+
+def test_a_file_as_the_dataset_folder_is_one_line(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError, match="is a file"):
+        NativeWriter(tmp_path / "afile", INFO)
+    with pytest.raises(InputError, match="cannot create the dataset folder"):
+        NativeWriter(tmp_path / "afile" / "ds", INFO)

@@ -178,3 +178,41 @@ def test_bad_settings_are_input_errors(tmp_path):
                    {"split": "new", "config": SynthConfig(category_split={"base": ["mug"], "new": []})}):
         with pytest.raises(InputError):
             generate_dataset(tmp_path / "bad", 1, progress=False, **kwargs)
+
+
+def test_output_and_size_are_checked_before_any_work(tmp_path, capsys):
+    from lgdkit.cli import main
+
+    (tmp_path / "afile").write_text("mine")
+    t0 = time.perf_counter()
+    for argv, message in ((["afile", "--scenes", "2"], "is a file"),
+                          (["afile/sub", "--scenes", "2"], "cannot create the dataset folder"),
+                          (["big", "--scenes", "2", "--size", "100000"], "32 to 2048"),
+                          (["tiny", "--scenes", "2", "--size", "8"], "32 to 2048")):
+        assert main(["data", "generate", str(tmp_path / argv[0])] + argv[1:]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and "\n" not in err
+    assert time.perf_counter() - t0 < 5
+    assert (tmp_path / "afile").read_text() == "mine" and not (tmp_path / "big").exists()
+
+
+def test_two_generates_into_one_folder_the_second_is_refused(tmp_path, capsys):
+    from lgdkit.cli import main
+
+    out = tmp_path / "ds"
+    code = (f"from lgdkit.data.synthetic import generate_dataset; "
+            f"generate_dataset({str(out)!r}, 200, seed={SEED}, workers=1, progress=False)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out / "info.json").exists():
+            time.sleep(0.05)
+        assert main(["data", "generate", str(out), "--scenes", "3", "--seed", str(SEED)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "being written by another lgdkit process" in err and "\n" not in err
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    generate_dataset(out, 3, seed=SEED, workers=1, progress=False)  # the lock went with the killed writer
+    assert NativeDataset(out).validate()["scenes"] >= 3

@@ -31,7 +31,7 @@ def register(sub, verb: str, help_text: str) -> None:
     g.add_argument("out", metavar="OUT", help="output dataset directory")
     g.add_argument("--scenes", type=int, required=True, metavar="N", help="number of scenes")
     g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    g.add_argument("--size", type=int, default=224, help="image size in pixels (default 224)")
+    g.add_argument("--size", type=int, default=224, help="image size in pixels, 32 to 2048 (default 224)")
     g.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     g.add_argument("--split", default="all", choices=["base", "new", "all"],
                    help="categories prompts target: base (seen), new (unseen) or all (default)")

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lgdkit import jsonio
 from lgdkit.data.sample import Sample, SampleReader, Target
 from lgdkit.errors import DataFormatError, InputError
 
@@ -42,6 +43,12 @@ SEG_PARTS_PER_OBJECT = 16
 SEG_NO_PART = SEG_PARTS_PER_OBJECT - 1
 """part_index -1 (an object pixel that belongs to no named part) is stored as 15: at most 15 named parts."""
 SEG_MAX_OBJECT_ID = 65535 // SEG_PARTS_PER_OBJECT - 1
+
+LOCK_FILE = ".lgdkit-write.lock"
+"""Held (``flock``, exclusive) by the one process writing the dataset; the kernel drops it when that process
+ends, however it ends."""
+WRITER_NAMES = frozenset({INFO_FILE, SCENES_FILE, MANIFEST_FILE, "images", "depth", "seg", LOCK_FILE})
+"""What the writer itself puts in a dataset folder (a folder holding only these is a dataset being started)."""
 
 INFO_VOLATILE_KEYS = frozenset({"counts", "workers", "created", "elapsed_s", "scenes_requested"})
 """info.json keys that may differ between a run and the run that resumes it."""
@@ -77,9 +84,12 @@ def decode_seg(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def read_seg(path: Path) -> np.ndarray:
     """Read a 16-bit segmentation PNG as uint16 [H, W]."""
-    import cv2
+    from lgdkit.imageio import decode_unchanged
 
-    seg = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        seg = decode_unchanged(path, "segmentation")
+    except InputError as err:
+        raise DataFormatError(str(err)) from None
     if seg is None or seg.ndim != 2 or seg.dtype != np.uint16:
         raise DataFormatError(f"{path} is not a readable 16-bit single-channel segmentation PNG.")
     return seg
@@ -119,7 +129,9 @@ def _read_jsonl(path: Path, strict_tail: bool = False) -> tuple[list[tuple[int, 
     """
     if not path.is_file():
         raise DataFormatError(f"{path} is missing.")
-    lines, truncated = _split_lines(path.read_bytes())
+    data = jsonio.read_bytes(path, path.name, DataFormatError, limit=None)
+    jsonio.check_jsonl(data, path.name)
+    lines, truncated = _split_lines(data)
     out: list[tuple[int, dict]] = []
     cut = 0
     for i, raw in enumerate(lines, start=1):
@@ -274,41 +286,53 @@ class NativeWriter:
     is continued (see ``done_scene_ids``); its info.json must agree with ``info`` on every key both have,
     except ``INFO_VOLATILE_KEYS``. With ``resume=False`` an existing dataset's index files are started afresh.
     ``image_format``: "png" (lossless) or "jpg" (quality ``jpeg_quality``; about 5x smaller).
+    ``upgrade_info``: applied to an existing dataset's info.json before the comparison (a generator fills in
+    the defaults of settings added since that dataset was written).
+
+    One writer at a time: the writer holds an exclusive lock (``LOCK_FILE``) from opening to ``close()``,
+    and a second writer of the same folder is refused with an InputError. A folder that is not an lgdkit
+    dataset (a foreign info.json, or other files and no info.json) is refused before anything is written.
     """
 
     def __init__(self, root, info: dict, resume: bool = True, image_format: str = "png",
-                 jpeg_quality: int = 95):
+                 jpeg_quality: int = 95, upgrade_info=None):
         if image_format not in ("png", "jpg"):
             raise ValueError("image_format must be 'png' or 'jpg'")
         self.root = Path(root).absolute()
-        self.info = dict(info)
+        self.info = {"format": "native", **info}
         self.image_format = image_format
         self.jpeg_quality = int(jpeg_quality)
-        for sub in ("images", "depth", "seg"):
-            (self.root / sub).mkdir(parents=True, exist_ok=True)
-        self._scenes_path = self.root / SCENES_FILE
-        self._manifest_path = self.root / MANIFEST_FILE
-        self._done: set[str] = set()
-        self._sample_ids: set[str] = set()
-        self._counts = {"scenes": 0, "samples": 0, "samples_per_split": {s: 0 for s in SPLITS}, "grasps": 0}
-        if resume and self._scenes_path.exists():
-            self._recover()
-        else:
-            for p in (self._scenes_path, self._manifest_path):
-                p.write_bytes(b"")
-        self._write_info()
-        self._scenes_f = open(self._scenes_path, "ab")
-        self._manifest_f = open(self._manifest_path, "ab")
+        self._closed = True
+        self._lock = lock_for_writing(self.root)
+        try:
+            check_writable_dataset(self.root)
+            for sub in ("images", "depth", "seg"):
+                (self.root / sub).mkdir(exist_ok=True)
+            self._scenes_path = self.root / SCENES_FILE
+            self._manifest_path = self.root / MANIFEST_FILE
+            self._done: set[str] = set()
+            self._sample_ids: set[str] = set()
+            self._counts = {"scenes": 0, "samples": 0, "samples_per_split": {s: 0 for s in SPLITS}, "grasps": 0}
+            if resume and self._scenes_path.exists():
+                self._recover(upgrade_info)
+            else:
+                for p in (self._scenes_path, self._manifest_path):
+                    p.write_bytes(b"")
+            self._write_info()
+            self._scenes_f = open(self._scenes_path, "ab")
+            self._manifest_f = open(self._manifest_path, "ab")
+        except BaseException:
+            self._lock.close()
+            raise
         self._closed = False
 
     # -- resume
-    def _recover(self) -> None:
+    def _recover(self, upgrade_info) -> None:
         old_info_path = self.root / INFO_FILE
         if old_info_path.is_file():
-            try:
-                old = json.loads(old_info_path.read_text())
-            except json.JSONDecodeError:
-                old = {}
+            old = jsonio.read_json(old_info_path, "info file")
+            if upgrade_info is not None:
+                old = upgrade_info(old)
             for key in sorted(set(old) & set(self.info) - INFO_VOLATILE_KEYS):
                 if json.loads(_dumps({"v": old[key]}))["v"] != json.loads(_dumps({"v": self.info[key]}))["v"]:
                     raise DataFormatError(
@@ -320,7 +344,9 @@ class NativeWriter:
             self._done.add(rec.get("scene_id"))
         self._counts["scenes"] = len(self._done)
         kept, dropped = [], 0
-        for lineno, raw in enumerate(_split_lines(self._manifest_path.read_bytes())[0], start=1):
+        data = jsonio.read_bytes(self._manifest_path, MANIFEST_FILE, DataFormatError, limit=None)
+        jsonio.check_jsonl(data, MANIFEST_FILE)
+        for lineno, raw in enumerate(_split_lines(data)[0], start=1):
             try:
                 rec = json.loads(raw)
             except (json.JSONDecodeError, UnicodeDecodeError):
@@ -469,16 +495,70 @@ class NativeWriter:
         if self._closed:
             return
         self._closed = True
-        self._scenes_f.close()
-        self._manifest_f.close()
-        self._write_info()
-        _fsync_dir(self.root)
+        try:
+            self._scenes_f.close()
+            self._manifest_f.close()
+            self._write_info()
+            _fsync_dir(self.root)
+        finally:
+            self._lock.close()
 
     def __enter__(self) -> NativeWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def lock_for_writing(root: Path):
+    """Create ``root`` if needed and take the exclusive write lock on it; returns the open lock file (closing
+    it releases the lock). InputError when ``root`` is not a folder or another process is writing it."""
+    if root.exists() and not root.is_dir():
+        raise InputError(f"{root} is a file; the dataset needs a folder (give a new or existing folder path).")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        f = open(root / LOCK_FILE, "a+")
+    except OSError as err:
+        raise InputError(f"cannot create the dataset folder {root}: {err.strerror or err}.") from None
+    try:
+        import fcntl
+    except ImportError:  # no flock on this platform: one writer at a time is then up to the user
+        return f
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise InputError(f"{root} is being written by another lgdkit process; wait for it to finish, or "
+                         "write to another folder.") from None
+    return f
+
+
+def is_native_info(info) -> bool:
+    """Whether a parsed info.json was written by lgdkit's native writer (it always records its counts)."""
+    return (isinstance(info, dict) and isinstance(info.get("counts"), dict)
+            and info.get("format", "native") == "native")
+
+
+def check_writable_dataset(root: Path) -> None:
+    """Refuse to write into a folder that is not an lgdkit dataset: one whose info.json is not lgdkit's, or
+    that holds other things and no info.json (a dataset being started holds only ``WRITER_NAMES``)."""
+    info_path = root / INFO_FILE
+    if info_path.exists() or info_path.is_symlink():
+        what = f"{root} holds an {INFO_FILE} that is not an lgdkit dataset's"
+        if not info_path.is_file():
+            raise InputError(f"{what} (not a regular file); choose another folder.")
+        try:
+            info = jsonio.read_json(info_path, "info file", InputError)
+        except InputError:
+            raise InputError(f"{what} (not lgdkit JSON); choose another folder.") from None
+        if not is_native_info(info):
+            raise InputError(f"{what}; choose another folder, so that it is not overwritten.")
+        return
+    others = sorted(p.name for p in root.iterdir()
+                    if p.name not in WRITER_NAMES and not (p.name.startswith(".") and ".tmp" in p.name))
+    if others:
+        raise InputError(f"{root} is not an lgdkit dataset (no {INFO_FILE}) and holds other files, e.g. "
+                         f"{others[0]!r}; give an empty or new folder.")
 
 
 def _check_against_scene(m: dict, objects: dict) -> str | None:
@@ -511,17 +591,16 @@ class NativeDataset(SampleReader):
         info_path = self.root / INFO_FILE
         if not info_path.is_file():
             raise DataFormatError(f"{self.root} has no {INFO_FILE}: not a native lgdkit dataset.")
-        try:
-            self.info = json.loads(info_path.read_text())
-        except json.JSONDecodeError as err:
-            raise DataFormatError(f"{info_path}: not valid JSON ({err.msg}, line {err.lineno}).") from None
+        self.info = jsonio.read_json(info_path, "info file")
         if not isinstance(self.info, dict):
             raise DataFormatError(f"{info_path}: expected a JSON object.")
         self.scenes: dict[str, dict] = {}
         self._scene_lines: dict[str, int] = {}
+        self._real_root = self.root.resolve()
+        self._inside_cache: dict[str, bool] = {}
         scene_recs, _ = _read_jsonl(self.root / SCENES_FILE)
         for lineno, rec in scene_recs:
-            problem = _check_scene_record(rec)
+            problem = _check_scene_record(rec) or self._outside(rec, ("image", "depth", "seg"))
             if problem:
                 raise DataFormatError(f"{SCENES_FILE} line {lineno}: {problem}.")
             if rec["scene_id"] in self.scenes:
@@ -534,7 +613,7 @@ class NativeDataset(SampleReader):
         self.uncommitted = 0
         manifest_recs, _ = _read_jsonl(self.root / MANIFEST_FILE)
         for lineno, rec in manifest_recs:
-            problem = _check_sample_record(rec)
+            problem = _check_sample_record(rec) or self._outside(rec, ("image", "depth"))
             if problem:
                 raise DataFormatError(f"{MANIFEST_FILE} line {lineno}: {problem}.")
             if rec["scene_id"] not in self.scenes:
@@ -547,6 +626,25 @@ class NativeDataset(SampleReader):
             log.warning("%s: %d samples of uncommitted scenes skipped (an interrupted run)",
                         MANIFEST_FILE, self.uncommitted)
         self._by_id = {rec["id"]: i for i, rec in enumerate(self._records)}
+
+    def _outside(self, rec: dict, keys) -> str | None:
+        """The problem when a file path of ``rec`` leads outside the dataset folder (absolute, through
+        ``..``, or through a symlink to elsewhere), else None. Every path is resolved once."""
+        for key in keys:
+            rel = rec.get(key)
+            if rel is None:
+                continue
+            ok = self._inside_cache.get(rel)
+            if ok is None:
+                try:
+                    real = (self._real_root / rel).resolve()
+                    ok = real.is_relative_to(self._real_root) and real != self._real_root
+                except (OSError, RuntimeError, ValueError):  # a symlink loop, a NUL byte
+                    ok = False
+                self._inside_cache[rel] = ok
+            if not ok:
+                return f"'{key}' path {rel!r} leads outside the dataset folder"
+        return None
 
     def __len__(self) -> int:
         return len(self._records)

@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = "lgdkit-synthetic-1"
 SPLIT_CHOICES = ("all", "base", "new")
 DISTRACTOR_CHOICES = ("split", "all")
+MIN_SIZE_PX, MAX_SIZE_PX = 32, 2048
+"""Image sides ``generate_dataset`` renders (pybullet's renderer allocates W x H buffers several times over)."""
 
 
 @dataclass
@@ -253,26 +255,15 @@ def _info(seed: int, cfg: SynthConfig) -> dict:
     }
 
 
-def _fill_new_settings(out_dir) -> None:
+def _fill_new_settings(info: dict) -> dict:
     """A dataset written before a ``SynthConfig`` setting existed was made with that setting's default: add
-    it to the dataset's info.json, so that resuming compares like with like (another value is then refused
-    instead of mixing two datasets)."""
-    import json
-
-    from lgdkit.data.native import INFO_FILE, _atomic_write_bytes
-
-    path = Path(out_dir) / INFO_FILE
-    try:
-        info = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return  # no dataset yet, or a broken one: the writer says so
+    it to the dataset's info (``NativeWriter``'s ``upgrade_info``), so that resuming compares like with like
+    (another value is then refused instead of mixing two datasets)."""
     conf = info.get("config") if isinstance(info, dict) else None
     if not isinstance(conf, dict) or info.get("generator_version") != GENERATOR_VERSION:
-        return
+        return info
     missing = {k: v for k, v in asdict(SynthConfig()).items() if k != "category_split" and k not in conf}
-    if missing:
-        info["config"] = {**conf, **missing}
-        _atomic_write_bytes(path, (json.dumps(info, indent=2) + "\n").encode())
+    return {**info, "config": {**conf, **missing}} if missing else info
 
 
 def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, workers: int = 1,
@@ -297,8 +288,11 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
         raise InputError(f"Unknown split {split!r}; use one of {', '.join(SPLIT_CHOICES)}.")
     if style not in STYLES:
         raise InputError(f"Unknown style {style!r}; use one of {', '.join(STYLES)}.")
-    if scenes < 0 or workers < 1 or size < 32:
-        raise InputError("Need scenes >= 0, workers >= 1 and an image size of at least 32 pixels.")
+    if scenes < 0 or workers < 1 or not MIN_SIZE_PX <= size <= MAX_SIZE_PX:
+        raise InputError(f"Need scenes >= 0, workers >= 1 and an image size of {MIN_SIZE_PX} to {MAX_SIZE_PX} "
+                         f"pixels (got scenes {scenes}, workers {workers}, size {size}).")
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise InputError(f"{out_dir} is a file; give a folder for the dataset.")
     cfg = config or SynthConfig()
     cfg = SynthConfig(**{**asdict(cfg), "size": int(size), "style": style, "split": split,
                          **({"distractors": distractors} if distractors is not None else {}),
@@ -328,10 +322,9 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     if split != "all" and not cfg.category_split[split]:
         raise InputError(f"The '{split}' category split is empty: no object could be a target.")
     info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes}
-    _fill_new_settings(out_dir)
     t0 = time.perf_counter()
     n_new_scenes = n_new_samples = n_new_grasps = 0
-    with NativeWriter(out_dir, info, resume=True) as writer:
+    with NativeWriter(out_dir, info, resume=True, upgrade_info=_fill_new_settings) as writer:
         done = writer.done_scene_ids()
         todo = [i for i in range(scenes) if f"{i:07d}" not in done]
         bar = progress_bar(total=len(todo), desc="scenes", **({} if progress else {"disable": True}))

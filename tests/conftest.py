@@ -22,3 +22,26 @@ def _torch_threads():
         return
     torch.set_num_threads(1)
     yield
+
+
+@pytest.fixture
+def deadline():
+    """``with deadline(seconds):`` fails the test (instead of hanging the suite) when the block overruns, e.g. a
+    read that blocks on a FIFO or a check that takes exponential time (SIGALRM; the main thread only)."""
+    import contextlib
+    import signal
+
+    @contextlib.contextmanager
+    def limit(seconds: float):
+        def overrun(signum, frame):
+            raise TimeoutError(f"took more than {seconds} s")
+
+        old = signal.signal(signal.SIGALRM, overrun)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+
+    return limit

@@ -1,11 +1,15 @@
 import math
 import os
 import pickle
+import re
+import time
 
 import cv2
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from lgdkit.data.formats import detect_format, open_dataset
 from lgdkit.data.safe_load import load_npy, load_pickle_restricted, load_tensor_file
@@ -201,3 +205,81 @@ def test_unknown_layout_and_missing_path(tmp_path):
         open_dataset(tmp_path / "missing")
     with pytest.raises(DataFormatError, match="not a Grasp-Anything directory"):
         open_dataset(tmp_path / "stuff", format="grasp-anything")
+
+
+# ------------------------------------------------------------------------------ readers with bounded time
+def test_shared_reference_pickle_is_checked_in_linear_time(tmp_path, deadline):
+    x = "leaf"
+    for _ in range(60):  # 2^60 paths through a few hundred bytes
+        x = [x, x]
+    dump(tmp_path / "shared.pkl", x)
+    assert (tmp_path / "shared.pkl").stat().st_size < 1000
+    t0 = time.perf_counter()
+    with deadline(10):
+        obj = load_pickle_restricted(tmp_path / "shared.pkl")
+    assert time.perf_counter() - t0 < 1.0 and obj[0] is obj[1]
+    for _ in range(60):  # 120 levels: too deep, however it is shared
+        x = [x, x]
+    dump(tmp_path / "deep.pkl", x)
+    t0 = time.perf_counter()
+    with deadline(10), pytest.raises(DataFormatError, match="nests too deeply"):
+        load_pickle_restricted(tmp_path / "deep.pkl")
+    assert time.perf_counter() - t0 < 1.0
+    loop = []
+    loop.append(loop)
+    dump(tmp_path / "loop.pkl", loop)
+    with pytest.raises(DataFormatError, match="holds itself"):
+        load_pickle_restricted(tmp_path / "loop.pkl")
+
+
+plain = st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=3),
+                     lambda inner: st.lists(inner, max_size=3) | st.tuples(inner, inner)
+                     | st.dictionaries(st.text(max_size=2), inner, max_size=3), max_leaves=20)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(obj=plain, bad=st.sampled_from([None, {1, 2}, b"bytes", 1j]), share=st.booleans())
+def test_restricted_pickle_keeps_plain_data_and_refuses_anything_else(tmp_path, obj, bad, share):
+    wrapped = [obj, obj] if share else obj
+    dump(tmp_path / "p.pkl", wrapped)
+    assert load_pickle_restricted(tmp_path / "p.pkl") == wrapped
+    if bad is not None:
+        dump(tmp_path / "b.pkl", [obj, {"k": [bad]}])
+        with pytest.raises(DataFormatError, match="refused|holds a"):
+            load_pickle_restricted(tmp_path / "b.pkl")
+
+
+OLD_PART_RE = re.compile(r"\bby (?:its|the|their) ([a-z][a-z \-]*?)\s*[.!]?\s*$", re.IGNORECASE)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.sampled_from(["by", " ", "its", "the", "their", "handle", "a", "-", ".", "!", "#", "\t", "K",
+                                 "Lift", "x_", "3"]), max_size=14).map("".join))
+def test_instruction_part_matches_the_old_rule_on_ordinary_text(text):
+    from lgdkit.data.grasp_anything import instruction_part
+
+    m = OLD_PART_RE.search(text.strip())
+    assert instruction_part(text) == (m.group(1).lower() if m else None)
+
+
+@pytest.mark.parametrize("text", ["Lift apple by its a" + " " * 20_000 + "#", "by its a " * 5000 + "#",
+                                  "by the " + "a-" * 20_000 + "!", "by its " * 10_000])
+def test_instruction_part_is_linear_on_adversarial_text(text, deadline):
+    from lgdkit.data.grasp_anything import instruction_part
+
+    t0 = time.perf_counter()
+    with deadline(10):
+        instruction_part(text)
+    assert time.perf_counter() - t0 < 0.1
+
+
+def test_cornell_drops_degenerate_rectangles(tmp_path):
+    folder = tmp_path / "cornell" / "01"
+    write_image(folder / "pcd0100r.png", 480, 640)
+    g = np.array([[320.0, 240.0, 60.0, 20.0, 0.3]])
+    lines = [f"{x:.3f} {y:.3f}" for x, y in grasp_corners(g)[0]]
+    lines += ["100 80"] * 4  # four equal corners: w = h = 0
+    lines += ["100 80", "140 80", "140 80", "100 80"]  # zero jaw size
+    (folder / "pcd0100cpos.txt").write_text("\n".join(lines) + "\n")
+    s = open_dataset(tmp_path / "cornell")[0]
+    np.testing.assert_allclose(s.grasps, g, atol=2e-3)

@@ -19,8 +19,9 @@ GRASP_GLOBS = ("pcd*cpos.txt", "*/pcd*cpos.txt")
 
 
 def read_cornell_rectangles(path: Path) -> np.ndarray:
-    """Grasps float32 [N, 5] from a ``pcd*cpos.txt``; rectangles with a NaN corner are dropped."""
-    from lgdkit.geometry import from_cornell
+    """Grasps float32 [N, 5] from a ``pcd*cpos.txt``; rectangles with a NaN corner, or degenerate ones (zero
+    width or height, e.g. four equal corners), are dropped."""
+    from lgdkit.geometry import from_cornell, valid_grasps
 
     points = []
     for lineno, line in enumerate(Path(path).read_text().splitlines(), start=1):
@@ -37,7 +38,8 @@ def read_cornell_rectangles(path: Path) -> np.ndarray:
         raise DataFormatError(f"{path.name}: {len(points)} corner lines, not a multiple of 4 (4 per rectangle).")
     corners = np.asarray(points, dtype=np.float64).reshape(-1, 4, 2)
     keep = np.isfinite(corners).all(axis=(1, 2))
-    return from_cornell(corners[keep]) if keep.any() else np.zeros((0, 5), np.float32)
+    g = from_cornell(corners[keep]) if keep.any() else np.zeros((0, 5), np.float32)
+    return g[valid_grasps(g)]
 
 
 class CornellDataset(GraspFileReader):

@@ -38,7 +38,21 @@ IMAGE_DIR = "image"
 INSTRUCTION_DIR = "grasp_instructions"
 
 # "Lift apple by its skin." / "Grasp the knife by the handle" -> the part named after "by its|the".
-_PART_RE = re.compile(r"\bby (?:its|the|their) ([a-z][a-z \-]*?)\s*[.!]?\s*$", re.IGNORECASE)
+# Matched on the instruction without its final [.!] and spaces, from where its trailing run of part-name
+# characters starts: the regex then never retries a long run from many places (linear time; the one-regex
+# form "...([a-z][a-z \-]*?)\s*[.!]?\s*$" took cubic time on "by its a" + 20,000 spaces + "#").
+_PART_RE = re.compile(r"\bby (?:its|the|their) ([a-z][a-z \-]*)$", re.IGNORECASE)
+_PART_CHARS = re.compile(r"[a-z \-]*", re.IGNORECASE)
+
+
+def instruction_part(instruction: str) -> str | None:
+    """The part an instruction names after "by its / the / their" at its end, lower-cased; None if none."""
+    text = instruction.strip()
+    if text[-1:] in (".", "!"):
+        text = text[:-1].rstrip()
+    run = _PART_CHARS.match(text[::-1]).end()  # the trailing run of part-name characters
+    m = _PART_RE.search(text, len(text) - run)
+    return m.group(1).lower() if m else None
 
 
 def _find_dir(root: Path, names) -> Path | None:
@@ -222,14 +236,13 @@ class GraspAnythingPPDataset(SampleReader):
         if obj >= len(names):
             raise DataFormatError(f"{self.label_dir / (key + '.pt')}: object {obj} is not in the scene "
                                   f"description, which names {len(names)} objects.")
-        m = _PART_RE.search(instruction.strip())
         mask = self.root / "part_mask" / f"{key}.npy"
         extra = {"scene_text": text, "part_index": part}
         if mask.is_file():
             extra["mask"] = mask
         return Sample(
             id=key, image=self.image_dir / f"{scene}.jpg", prompt=instruction.strip(),
-            target=Target(object_id=obj, category=names[obj], part=m.group(1).lower() if m else None),
+            target=Target(object_id=obj, category=names[obj], part=instruction_part(instruction)),
             split="new" if f"{scene}_{obj}" in self._unseen else "base",
             grasps=_load_grasps(self.label_dir / f"{key}.pt"), scene_id=scene, extra=extra,
         )

@@ -36,18 +36,57 @@ class _PlainDataUnpickler(pickle.Unpickler):
         raise _Refused("it uses persistent ids")
 
 
-def _check_plain(obj, depth: int = 0) -> None:
-    if depth > 100:
-        raise _Refused("it nests too deeply")
+MAX_PICKLE_DEPTH = 100
+"""Deepest nesting of containers accepted in a .pkl (Grasp-Anything's nest 2 levels)."""
+MAX_PICKLE_BYTES = 64 * 2**20
+"""Largest .pkl read (the biggest Grasp-Anything split list is a few hundred KB)."""
+
+
+def _children(o) -> list:
+    return [x for kv in o.items() for x in kv] if isinstance(o, dict) else list(o)
+
+
+def _check_plain(obj) -> None:
+    """Refuse anything but plain data, a container that holds itself, and nesting deeper than
+    ``MAX_PICKLE_DEPTH`` along any path.
+
+    One depth-first pass without recursion that visits each container once however often it is referenced
+    (pickle's memo lets one list fill both slots of the next level, 60 levels deep, in a few hundred bytes:
+    walking the tree that describes would take 2^60 steps). Each container's height is remembered, so the
+    longest path is known in time linear in the number of distinct objects, itself bounded by the file size.
+    """
     if not isinstance(obj, _PLAIN_TYPES):
         raise _Refused(f"it holds a {type(obj).__name__}")
-    if isinstance(obj, (list, tuple)):
-        for v in obj:
-            _check_plain(v, depth + 1)
-    elif isinstance(obj, dict):
-        for k, v in obj.items():
-            _check_plain(k, depth + 1)
-            _check_plain(v, depth + 1)
+    if not isinstance(obj, (list, tuple, dict)):
+        return
+    height: dict[int, int] = {}  # id(container) -> levels of containers from it down, itself included
+    on_path = {id(obj)}
+    stack = [[obj, iter(_children(obj)), 0]]  # [container, its remaining children, highest child so far]
+    while stack:
+        frame = stack[-1]
+        for c in frame[1]:
+            if not isinstance(c, _PLAIN_TYPES):
+                raise _Refused(f"it holds a {type(c).__name__}")
+            if not isinstance(c, (list, tuple, dict)):
+                continue
+            if id(c) in on_path:
+                raise _Refused("it holds itself")
+            h = height.get(id(c))
+            if h is None:
+                if len(stack) >= MAX_PICKLE_DEPTH:
+                    raise _Refused("it nests too deeply")
+                on_path.add(id(c))
+                stack.append([c, iter(_children(c)), 0])
+                break
+            if len(stack) + h > MAX_PICKLE_DEPTH:
+                raise _Refused("it nests too deeply")
+            frame[2] = max(frame[2], h)
+        else:
+            stack.pop()
+            on_path.discard(id(frame[0]))
+            height[id(frame[0])] = frame[2] + 1
+            if stack:
+                stack[-1][2] = max(stack[-1][2], frame[2] + 1)
 
 
 def load_pickle_restricted(path) -> object:
@@ -55,11 +94,10 @@ def load_pickle_restricted(path) -> object:
 
     Raises DataFormatError naming the file when it holds, or tries to build, any other object.
     """
+    from lgdkit.jsonio import read_bytes
+
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise DataFormatError(f"cannot read {path}: {err.strerror or err}.") from None
+    data = read_bytes(path, "pickle file", DataFormatError, limit=MAX_PICKLE_BYTES)
     try:
         obj = _PlainDataUnpickler(io.BytesIO(data)).load()
         _check_plain(obj)

@@ -10,7 +10,12 @@ conversion happens here, once). What this module accepts and how it converts it:
   then looks as it would on a web page, not black); fully opaque images are unchanged.
 - 16-bit images are scaled linearly to 8-bit (``value / 257``, so 65535 -> 255); float images are taken as
   [0, 1] when their maximum is <= 1, else as [0, 255], and clipped.
-- any size, as long as both sides are at least ``MIN_SIDE_PX`` pixels (the model letterboxes it).
+- any size, as long as both sides are at least ``MIN_SIDE_PX`` pixels (the model letterboxes it) and the
+  image has at most ``max_image_pixels()`` pixels (default ``DEFAULT_MAX_IMAGE_PIXELS``, 64 Mpx; set
+  ``lgdkit.imageio.MAX_IMAGE_PIXELS`` or the environment variable ``LGDKIT_MAX_IMAGE_PIXELS``). The size is
+  read from the file's header (PNG, JPEG, BMP, TIFF, PNM, WebP) before anything is decoded, so a small file
+  that claims a huge picture costs nothing; other formats are held to OpenCV's own limit while decoding.
+- only regular files are read (a FIFO or device as a "file" would block forever).
 
 Errors a user can cause (missing, empty, unreadable or too small files; a camera that does not open) raise
 :class:`lgdkit.errors.InputError` or :class:`lgdkit.errors.BackendError` with one sentence.
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import sys
 import threading
 from collections.abc import Iterator
@@ -34,6 +40,12 @@ log = logging.getLogger(__name__)
 
 # Smallest side an image may have: a 1x1 (or 1xN) image carries no object to grasp.
 MIN_SIDE_PX = 2
+DEFAULT_MAX_IMAGE_PIXELS = 64 * 2**20
+"""Largest image read (width x height): 8192 x 8192; decoding it to RGB takes about 200 MB."""
+MAX_IMAGE_PIXELS: int | None = None
+"""Set to override the pixel cap for this process (else ``LGDKIT_MAX_IMAGE_PIXELS`` or the default)."""
+MAX_IMAGE_FILE_BYTES_PER_PIXEL = 8
+"""A file bigger than this many bytes per allowed pixel (16-bit RGBA, uncompressed) is refused unread."""
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".pnm", ".webp")
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
 # Codecs that OpenCV's bundled FFmpeg writes on these machines (H.264 / avc1 is not available).
@@ -42,12 +54,46 @@ VIDEO_CODECS = {".mp4": "mp4v", ".avi": "MJPG"}
 DEPTH_INT_SCALE_M = 1e-3
 
 
+def max_image_pixels() -> int:
+    """The pixel cap in force: ``MAX_IMAGE_PIXELS``, else ``LGDKIT_MAX_IMAGE_PIXELS``, else the default."""
+    if MAX_IMAGE_PIXELS is not None:
+        return int(MAX_IMAGE_PIXELS)
+    env = os.environ.get("LGDKIT_MAX_IMAGE_PIXELS")
+    if env is None or not env.strip():
+        return DEFAULT_MAX_IMAGE_PIXELS
+    try:
+        value = int(float(env))
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise InputError(f"LGDKIT_MAX_IMAGE_PIXELS must be a positive number of pixels, not {env!r}.")
+    return value
+
+
+def check_regular_file(p: Path, what: str) -> None:
+    """InputError unless ``p`` is a regular file (or a link to one): missing, a folder, a FIFO, a device."""
+    import stat
+
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise InputError(f"{what} file not found: {p}") from None
+    except OSError as err:
+        raise InputError(f"cannot read {what} file {p}: {err.strerror or err}") from None
+    if stat.S_ISDIR(mode):
+        raise InputError(f"{what} path is a folder, not a file: {p}")
+    if not stat.S_ISREG(mode):
+        raise InputError(f"{what} path {p} is not a regular file (a pipe, socket or device); give an image file.")
+
+
 def _read_bytes(path: str | os.PathLike, what: str) -> tuple[Path, np.ndarray]:
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{what} file not found: {p}")
-    if p.is_dir():
-        raise InputError(f"{what} path is a folder, not a file: {p}")
+    check_regular_file(p, what)
+    cap = max_image_pixels()
+    size = p.stat().st_size
+    if size > MAX_IMAGE_FILE_BYTES_PER_PIXEL * cap:
+        raise InputError(f"{what} file {p} is {size:,} bytes, more than any image of at most {cap:,} pixels "
+                         "needs (LGDKIT_MAX_IMAGE_PIXELS sets the cap).")
     try:
         data = np.fromfile(p, dtype=np.uint8)
     except OSError as err:
@@ -55,6 +101,122 @@ def _read_bytes(path: str | os.PathLike, what: str) -> tuple[Path, np.ndarray]:
     if data.size == 0:
         raise InputError(f"{what} file is empty (0 bytes): {p}")
     return p, data
+
+
+def _be(b: bytes) -> int:
+    return int.from_bytes(b, "big")
+
+
+def _le(b: bytes) -> int:
+    return int.from_bytes(b, "little")
+
+
+_PNM_HEADER = re.compile(rb"P[1-6](?:\s|#[^\n]*\n)+(\d{1,12})(?:\s|#[^\n]*\n)+(\d{1,12})")
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def _jpeg_size(data: memoryview) -> tuple[int, int] | None:
+    i, n = 2, len(data)
+    while i + 9 <= n:
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in (0x01, 0xD8) or 0xD0 <= marker <= 0xD7:  # markers without a length
+            i += 2
+            continue
+        if marker in _JPEG_SOF:
+            return _be(data[i + 7:i + 9]), _be(data[i + 5:i + 7])
+        if marker in (0xD9, 0xDA):  # end of image / start of scan before any frame header
+            return None
+        i += 2 + _be(data[i + 2:i + 4])
+    return None
+
+
+def _tiff_size(data: memoryview) -> tuple[int, int] | None:
+    order = "little" if data[:2] == b"II" else "big"
+
+    def num(a: int, k: int) -> int:
+        return int.from_bytes(data[a:a + k], order)
+
+    ifd = num(4, 4)
+    if ifd + 2 > len(data):
+        return None
+    found: dict[int, int] = {}
+    for e in range(min(num(ifd, 2), (len(data) - ifd - 2) // 12)):
+        a = ifd + 2 + 12 * e
+        tag, kind = num(a, 2), num(a + 2, 2)
+        if tag in (256, 257) and kind in (3, 4):
+            found[tag] = num(a + 8, 2 if kind == 3 else 4)
+    return (found[256], found[257]) if len(found) == 2 else None
+
+
+def image_dimensions(data) -> tuple[int, int] | None:
+    """(width, height) from an image file's header, without decoding it: PNG, JPEG, BMP, TIFF, PNM and WebP;
+    None for another format or a header too short to say. Reads a few hundred bytes (a JPEG's segment
+    headers up to its frame header); linear in the bytes it looks at."""
+    d = memoryview(np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)).cast("B")
+    head = bytes(d[:32])
+    try:
+        if head.startswith(b"\x89PNG\r\n\x1a\n") and len(d) >= 24:
+            return _be(d[16:20]), _be(d[20:24])
+        if head.startswith(b"\xff\xd8"):
+            return _jpeg_size(d)
+        if head.startswith(b"BM") and len(d) >= 26:
+            if _le(d[14:18]) == 12:
+                return _le(d[18:20]), _le(d[20:22])
+            return abs(int.from_bytes(d[18:22], "little", signed=True)), abs(
+                int.from_bytes(d[22:26], "little", signed=True))
+        if head[:4] in (b"II*\x00", b"MM\x00*") and len(d) >= 8:
+            return _tiff_size(d)
+        if head.startswith(b"RIFF") and head[8:12] == b"WEBP" and len(d) >= 30:
+            chunk = head[12:16]
+            if chunk == b"VP8X":
+                return 1 + _le(d[24:27]), 1 + _le(d[27:30])
+            if chunk == b"VP8 ":
+                return _le(d[26:28]) & 0x3FFF, _le(d[28:30]) & 0x3FFF
+            if chunk == b"VP8L":
+                bits = _le(d[21:25])
+                return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+            return None
+        if head[:1] == b"P":
+            m = _PNM_HEADER.match(bytes(d[:4096]))
+            return (int(m[1]), int(m[2])) if m else None
+    except (IndexError, ValueError):
+        return None
+    return None
+
+
+def _check_pixels(w: int, h: int, p: Path, what: str) -> None:
+    cap = max_image_pixels()
+    if w * h > cap:
+        raise InputError(f"{what} {p} is {w}x{h} pixels ({w * h:,}); the limit is {cap:,} "
+                         "(LGDKIT_MAX_IMAGE_PIXELS sets it).")
+
+
+def _decode(p: Path, data: np.ndarray, flags: int, what: str) -> np.ndarray | None:
+    """``cv2.imdecode`` behind the pixel cap: the header's size is checked first; OpenCV's own errors and
+    allocation failures are an InputError naming the file."""
+    dims = image_dimensions(data)
+    if dims is not None:
+        _check_pixels(dims[0], dims[1], p, what)
+    try:
+        with _quiet_opencv():  # a truncated TIFF makes libtiff log several lines; the InputError says it once
+            img = cv2.imdecode(data, flags)
+    except (cv2.error, MemoryError):
+        raise InputError(f"{p} could not be decoded as an image (corrupt, or too large for OpenCV).") from None
+    if img is not None:
+        _check_pixels(img.shape[1], img.shape[0], p, what)
+    return img
+
+
+def decode_unchanged(path: str | os.PathLike, what: str = "image") -> np.ndarray | None:
+    """An image file decoded as stored (``IMREAD_UNCHANGED``: bit depth and channels kept), behind the same
+    checks as :func:`read_image` (regular file, pixel cap); None when OpenCV cannot decode it."""
+    p, data = _read_bytes(path, what)
+    return _decode(p, data, cv2.IMREAD_UNCHANGED, what)
 
 
 def to_rgb8(img: np.ndarray, name: str = "image") -> np.ndarray:
@@ -100,12 +262,11 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     Raises InputError for a missing, empty, non-image or too-small file.
     """
     p, data = _read_bytes(path, "image")
-    with _quiet_opencv():  # a truncated TIFF makes libtiff log several lines; the InputError says it once
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-        if img is not None and data[:2].tobytes() == b"\xff\xd8" and img.dtype == np.uint8 and img.ndim == 3:
-            # IMREAD_UNCHANGED ignores EXIF orientation; IMREAD_COLOR applies it (phone photos).
-            oriented = cv2.imdecode(data, cv2.IMREAD_COLOR)
-            img = img if oriented is None else oriented
+    img = _decode(p, data, cv2.IMREAD_UNCHANGED, "image")
+    if img is not None and data[:2].tobytes() == b"\xff\xd8" and img.dtype == np.uint8 and img.ndim == 3:
+        # IMREAD_UNCHANGED ignores EXIF orientation; IMREAD_COLOR applies it (phone photos).
+        oriented = _decode(p, data, cv2.IMREAD_COLOR, "image")
+        img = img if oriented is None else oriented
     if img is None or img.size == 0:
         raise InputError(f"{p} is not an image OpenCV can decode (PNG, JPEG, BMP, TIFF, PPM, WebP).")
     _check_size(img, str(p))
@@ -125,14 +286,15 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
         except (ValueError, OSError) as err:
             raise InputError(f"{p} is not a plain .npy array: {err}") from None
     else:
-        with _quiet_opencv():
-            arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        arr = _decode(p, data, cv2.IMREAD_UNCHANGED, "depth map")
         if arr is None:
             raise InputError(f"{p} is not a depth image OpenCV can decode (16-bit PNG/TIFF in mm, or .npy).")
         if arr.dtype == np.uint8:
             raise InputError(f"{p} is an 8-bit image; depth must be 16-bit PNG/TIFF (mm), float TIFF or "
                              ".npy (m).")
     arr = np.squeeze(arr)
+    if arr.ndim == 2:
+        _check_pixels(arr.shape[1], arr.shape[0], p, "depth map")
     if arr.ndim != 2:
         raise InputError(f"depth map {p} has shape {arr.shape}; expected one channel [H, W].")
     if np.issubdtype(arr.dtype, np.integer):
@@ -244,8 +406,7 @@ class VideoReader(_CaptureFrames):
 
     def __init__(self, path: str | os.PathLike):
         p = Path(path)
-        if not p.is_file():
-            raise InputError(f"video file not found: {p}")
+        check_regular_file(p, "video")
         if p.stat().st_size == 0:
             raise InputError(f"video file is empty (0 bytes): {p}")
         self.path = p
@@ -376,6 +537,8 @@ class Source:
         self.name = str(source)
         if not p.exists():
             raise InputError(f"source not found: {p}")
+        if not p.is_dir():
+            check_regular_file(p, "source")
         if p.is_dir():
             self.kind = "folder"
             self._files = list_images(p)

@@ -4,6 +4,8 @@ import struct
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lgdkit import imageio
 from lgdkit.errors import BackendError, InputError
@@ -232,3 +234,83 @@ def test_native_log_silencing_restores_stderr_under_threads(tmp_path, capfd):
     assert cv2.utils.logging.getLogLevel() == level
     os.write(2, b"still here\n")  # file descriptor 2 points at stderr again
     assert capfd.readouterr().err == "still here\n"
+
+
+# ------------------------------------------------------------------------------ the pixel cap, from the header
+def png_bytes(w: int, h: int, bit_depth: int = 8, colour: int = 2, idat: bytes = b"") -> bytes:
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", w, h, bit_depth, colour, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def test_a_png_claiming_50000_squared_is_one_line(tmp_path):
+    (tmp_path / "huge.png").write_bytes(png_bytes(50000, 50000))
+    with pytest.raises(InputError, match=r"50000x50000 pixels .* the limit is 67,108,864"):
+        read_image(tmp_path / "huge.png")
+
+
+def test_a_small_1bit_png_of_30000_squared_is_refused_before_decoding(tmp_path):
+    import tracemalloc
+    import zlib
+
+    comp = zlib.compressobj(9)
+    row = b"\x00" * (1 + 30000 // 8)
+    idat = b"".join(comp.compress(row) for _ in range(30000)) + comp.flush()
+    path = tmp_path / "bomb.png"
+    path.write_bytes(png_bytes(30000, 30000, bit_depth=1, colour=0, idat=idat))
+    assert path.stat().st_size < 200_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError, match="30000x30000"):
+            read_image(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * 2**20  # nothing decoded (it was 13.8 GB)
+
+
+def test_the_pixel_cap_is_settable(tmp_path, monkeypatch):
+    img = rgb_pattern(40, 50)
+    cv2.imwrite(str(tmp_path / "a.png"), img)
+    monkeypatch.setenv("LGDKIT_MAX_IMAGE_PIXELS", "1000")
+    with pytest.raises(InputError, match="50x40 pixels .* limit is 1,000"):
+        read_image(tmp_path / "a.png")
+    monkeypatch.setattr(imageio, "MAX_IMAGE_PIXELS", 2000)
+    assert read_image(tmp_path / "a.png").shape == (40, 50, 3)
+    monkeypatch.setattr(imageio, "MAX_IMAGE_PIXELS", None)
+    monkeypatch.setenv("LGDKIT_MAX_IMAGE_PIXELS", "lots")
+    with pytest.raises(InputError, match="LGDKIT_MAX_IMAGE_PIXELS must be"):
+        read_image(tmp_path / "a.png")
+
+
+@settings(max_examples=60, deadline=None)
+@given(w=st.integers(2, 300), h=st.integers(2, 300), ext=st.sampled_from([".png", ".jpg", ".bmp", ".tif", ".ppm",
+                                                                          ".pgm", ".webp"]))
+def test_header_dimensions_match_what_opencv_decodes(w, h, ext):
+    img = np.zeros((h, w, 3), np.uint8) if ext != ".pgm" else np.zeros((h, w), np.uint8)
+    ok, buf = cv2.imencode(ext, img)
+    assert ok
+    assert imageio.image_dimensions(buf) == (w, h)
+    dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    assert dec.shape[:2] == (h, w)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=64), st.sampled_from([b"", b"\x89PNG\r\n\x1a\n", b"\xff\xd8", b"BM", b"II*\x00",
+                                                 b"MM\x00*", b"RIFF\x00\x00\x00\x00WEBPVP8X", b"P6"]))
+def test_header_parsing_never_raises_on_garbage(data, magic):
+    dims = imageio.image_dimensions(np.frombuffer(magic + data, np.uint8))
+    assert dims is None or (len(dims) == 2 and all(isinstance(v, int) and v >= 0 for v in dims))
+
+
+def test_a_fifo_source_is_refused_instead_of_blocking(tmp_path, deadline):
+    fifo = tmp_path / "camera.png"
+    os.mkfifo(fifo)
+    for call in (lambda: read_image(fifo), lambda: Source(fifo), lambda: read_depth(fifo),
+                 lambda: VideoReader(tmp_path / "camera.png")):
+        with deadline(5), pytest.raises(InputError, match="not a regular file"):
+            call()

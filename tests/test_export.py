@@ -1,10 +1,14 @@
 """TorchScript export: self-contained, checked against eager, refuses foreign files."""
 
+import json
+import os
+from typing import Tuple
+
 import numpy as np
 import pytest
 import torch
 
-from lgdkit.errors import ModelFileError
+from lgdkit.errors import InputError, ModelFileError
 from lgdkit.export import export_model, load_exported, sample_image
 from lgdkit.model.config import make_config
 from lgdkit.model.io import load_model, write_model_dir
@@ -155,3 +159,132 @@ def test_next_step_runs_on_this_machine(tmp_path):
     assert str(picture) in words  # a picture every runner build reads (PPM), written by the hint
     assert picture.read_bytes().startswith(b"P6\n224 224\n255\n")
     np.testing.assert_array_equal(read_image(picture), sample_image(224))
+
+
+# ------------------------------------------------------------------------------ arguments first, no leftovers
+@pytest.mark.parametrize("kw, message", [
+    ({"steps": 0}, "steps must be >= 1"), ({"steps": -5}, "steps must be >= 1"),
+    ({"sampler": "euler"}, "sampler must be one of ddim, ddpm"), ({"samples": 10**8}, "samples must be"),
+    ({"tolerance_px": float("nan")}, "--tolerance must be"),
+])
+def test_bad_export_arguments_are_refused_before_the_work(tiny_ckpt, tmp_path, kw, message):
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match=message):
+        export_model(str(tiny_ckpt), tmp_path / "lgd.ts", **kw)
+    assert time.perf_counter() - t0 < 2 and not list(tmp_path.iterdir())
+
+
+def test_out_that_is_a_folder_or_under_a_file_is_refused_at_once(tmp_path, capfd):
+    import time
+
+    from lgdkit.cli import main
+
+    (tmp_path / "existing").mkdir()
+    (tmp_path / "afile").write_text("x")
+    t0 = time.perf_counter()
+    for out, message in ((tmp_path / "existing", "is a folder"), (tmp_path / "afile" / "lgd.ts", "is a file"),
+                         (tmp_path / "lgd.pt", "ending in .ts")):
+        assert main(["export", "--model", "no-such-model", "--out", str(out)]) == 2  # refused before the load
+        err = capfd.readouterr().err.strip()
+        assert message in err and "\n" not in err
+    assert time.perf_counter() - t0 < 5
+
+
+def test_stale_temporary_files_of_killed_exports_are_swept(tmp_path):
+    import subprocess
+    import sys
+
+    from lgdkit.export import sweep_stale_tmp
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "lgd.ts"
+    stale = tmp_path / f".lgd.ts.{dead.pid}.abc123.tmp"
+    live = tmp_path / f".lgd.ts.{os.getppid()}.abc123.tmp"  # a running process's: kept
+    other = tmp_path / f".model.ts.{dead.pid}.abc.tmp"  # another artifact's: kept
+    mine = tmp_path / "notes.tmp"
+    for p in (stale, live, other, mine):
+        p.write_bytes(b"x" * 1000)
+    assert sweep_stale_tmp(out) == [stale]
+    assert not stale.exists() and live.exists() and other.exists() and mine.exists()
+
+
+EXPORT_CHILD = """
+import sys
+from lgdkit.export import export_model
+export_model({ckpt!r}, {out!r}, steps=2, samples=2)
+"""
+
+
+def test_sigterm_during_export_removes_the_temporary_file(tiny_ckpt, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "lgd.ts"
+    child = subprocess.Popen([sys.executable, "-c", EXPORT_CHILD.format(ckpt=str(tiny_ckpt), out=str(out))],
+                             env={**os.environ, "OMP_NUM_THREADS": "1"}, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not list(tmp_path.glob(".lgd.ts.*.tmp")):
+            time.sleep(0.01)
+        assert list(tmp_path.glob(".lgd.ts.*.tmp")), "the export never started"
+        child.send_signal(signal.SIGTERM)
+        child.wait(timeout=60)
+    finally:
+        child.kill()
+    assert not list(tmp_path.glob("*.tmp")) and not out.exists()
+
+
+# ------------------------------------------------------------------------------ .ts files that misbehave
+def _fake_export(tmp_path, name: str, module: torch.nn.Module, samples: int = 4) -> str:
+    cfg = make_config("tiny", samples=samples)
+    extra = {"config.json": json.dumps(cfg.to_dict()), "lgdkit_version.txt": "test",
+             "export.json": json.dumps({"steps": 3, "samples": samples, "sampler": "ddim"})}
+    path = str(tmp_path / name)
+    torch.jit.save(torch.jit.script(module), path, _extra_files=extra)
+    return path
+
+
+class NaNGrasps(torch.nn.Module):
+    def forward(self, image: torch.Tensor, prompt: str, seed: int = 0) -> torch.Tensor:
+        return torch.full((4, 6), float("nan"))
+
+    @torch.jit.export
+    def infer(self, image: torch.Tensor, prompt: str, seed: int = 0) -> Tuple[torch.Tensor, torch.Tensor]:
+        return torch.full((4, 6), float("nan")), torch.zeros(image.shape[0], image.shape[1])
+
+
+class WrongShape(torch.nn.Module):
+    def forward(self, image: torch.Tensor, prompt: str, seed: int = 0) -> torch.Tensor:
+        return torch.zeros(4, 5)
+
+    @torch.jit.export
+    def infer(self, image: torch.Tensor, prompt: str, seed: int = 0) -> Tuple[torch.Tensor, torch.Tensor]:
+        return torch.zeros(4, 5), torch.zeros(image.shape[0], image.shape[1])
+
+
+class NoInfer(torch.nn.Module):
+    def forward(self, image: torch.Tensor, prompt: str, seed: int = 0) -> torch.Tensor:
+        return torch.zeros(4, 6)
+
+
+@pytest.mark.parametrize("module, message", [(NaNGrasps(), "NaN or infinite"),
+                                             (WrongShape(), r"grasps of shape \[4, 5\], expected \[4, 6\]"),
+                                             (NoInfer(), "has no infer")])
+def test_a_ts_with_bad_outputs_or_no_infer_is_one_line(tmp_path, module, message):
+    path = _fake_export(tmp_path, "bad.ts", module)
+    with pytest.raises(ModelFileError, match=message):
+        load_model(path).predict(np.zeros((20, 30, 3), np.uint8), "grasp the mug")
+
+
+def test_a_ts_with_a_bad_embedded_config_is_refused(tmp_path):
+    path = str(tmp_path / "cfg.ts")
+    extra = {"config.json": json.dumps({**make_config("tiny").to_dict(), "d_model": "abc"}),
+             "lgdkit_version.txt": "test", "export.json": "{}"}
+    torch.jit.save(torch.jit.script(NaNGrasps()), path, _extra_files=extra)
+    with pytest.raises(ModelFileError, match="'d_model' must be an integer"):
+        load_exported(path)

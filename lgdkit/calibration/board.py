@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from lgdkit.errors import CalibrationError, InputError
+from lgdkit.jsonio import read_json
 
 BOARD_SPEC_KIND = "lgdkit-charuco-board"
 
@@ -187,10 +188,7 @@ def load_board_spec(path: str | Path) -> BoardSpec:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"Board spec '{path}' does not exist (write one with 'lgdkit calibrate board').")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise CalibrationError(f"Board spec '{path}' is not valid JSON.") from None
+    d = read_json(path, "Board spec", CalibrationError)
     if isinstance(d, dict):
         d = {k: v for k, v in d.items() if k != "px_per_mm"}
     return BoardSpec.from_dict(d, source=f"'{path}'")

@@ -25,6 +25,7 @@ import numpy as np
 from lgdkit.calibration.handeye import MODES, frame_names
 from lgdkit.calibration.se3 import is_rigid
 from lgdkit.errors import CalibrationError, InputError
+from lgdkit.jsonio import read_json
 
 CALIBRATION_KIND = "lgdkit-calibration"
 CALIBRATION_VERSION = 1
@@ -174,10 +175,7 @@ def load_calibration(path: str | Path, expect_profile: str | None = None,
     path = Path(path)
     if not path.is_file():
         raise InputError(f"Calibration file '{path}' does not exist (make one with 'lgdkit calibrate').")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise CalibrationError(f"Calibration file '{path}' is not valid JSON.") from None
+    d = read_json(path, "Calibration file", CalibrationError)
     result = calibration_from_dict(d, where=f"Calibration file '{path}'")
     if expect_profile is not None and result.robot_profile != expect_profile:
         raise CalibrationError(f"Calibration file '{path}' is for robot profile '{result.robot_profile}', not "
@@ -211,10 +209,7 @@ def load_intrinsics(path: str | Path, expect_size: tuple[int, int] | None = None
     path = Path(path)
     if not path.is_file():
         raise InputError(f"Intrinsics file '{path}' does not exist.")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise CalibrationError(f"Intrinsics file '{path}' is not valid JSON.") from None
+    d = read_json(path, "Intrinsics file", CalibrationError)
     where = f"Intrinsics file '{path}'"
     if isinstance(d, dict) and d.get("kind") == CALIBRATION_KIND:
         r = calibration_from_dict(d, where)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 from lgdkit.cli._common import add_format_arg, print_json
 from lgdkit.device import DEVICE_HELP
 
@@ -53,6 +51,7 @@ def register(sub, verb: str, help_text: str) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict:
+    from lgdkit import jsonio
     from lgdkit.errors import InputError
 
     out = {}
@@ -61,9 +60,9 @@ def parse_overrides(items: list[str]) -> dict:
             raise InputError(f"--set expects FIELD=VALUE, got '{item}'.")
         k, v = item.split("=", 1)
         try:
-            out[k.strip()] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k.strip()] = v
+            out[k.strip()] = jsonio.loads(v, f"--set {k.strip()}", InputError)
+        except InputError:
+            out[k.strip()] = v  # not JSON: the text itself (then type-checked by LGDConfig)
     return out
 
 

@@ -14,9 +14,115 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import typing
 from dataclasses import dataclass, field
 
 GRASP_DIM = 6
+SAMPLERS = ("ddim", "ddpm")
+MAX_SAMPLES = 1024
+"""Most grasp samples K per query (the K samples run as one batch; memory grows linearly with K)."""
+
+
+class Range(typing.NamedTuple):
+    """Allowed values of a numeric config field: ``lo <= v <= hi`` (``lo < v`` with ``lo_open``), optionally a
+    multiple of ``step``."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    step: int = 1
+
+    def describe(self) -> str:
+        lo = f"> {self.lo:g}" if self.lo_open else f">= {self.lo:g}"
+        return f"{lo} and <= {self.hi:g}" + (f", a multiple of {self.step}" if self.step > 1 else "")
+
+    def holds(self, v) -> bool:
+        above = v > self.lo if self.lo_open else v >= self.lo
+        return above and v <= self.hi and (self.step == 1 or v % self.step == 0)
+
+
+LIMITS: dict[str, Range] = {
+    "image_size": Range(32, 1024, step=32), "size_max_frac": Range(0.0, 1.0, lo_open=True),
+    "text_max_len": Range(2, 512), "d_model": Range(8, 4096), "n_heads": Range(1, 64),
+    "image_layers": Range(0, 24), "fusion_layers": Range(0, 24), "d_vl": Range(1, 8192),
+    "dropout": Range(0.0, 0.9), "d_ts": Range(2, 4096, step=2), "d_vlp": Range(1, 4096), "d_df": Range(1, 4096),
+    "denoiser_hidden": Range(1, 8192), "denoiser_layers": Range(1, 16), "T": Range(1, 10_000),
+    "steps": Range(1, 10_000), "samples": Range(1, MAX_SAMPLES), "score_sigma": Range(0.0, 10.0, lo_open=True),
+    "score_hidden": Range(1, 4096), "lambda_contrastive": Range(0.0, 1e6), "lambda_attention": Range(0.0, 1e6),
+    "diffusion_repeats": Range(1, 64),
+}
+"""The range of every numeric LGDConfig field (``LGDConfig.__post_init__`` checks them all)."""
+CHOICES: dict[str, tuple] = {
+    "vision": ("efficientnet_lite0", "resnet50", "tiny"), "vision_freeze": ("all", "partial", "none"),
+    "text": ("minilm", "none"), "head": ("lgd", "grconvnet"), "sampler": SAMPLERS,
+    "contrastive_t": ("T", "sampled", "late"),
+}
+"""The allowed values of every LGDConfig field that names a variant."""
+
+
+def _kind(v) -> str:
+    return "true/false" if isinstance(v, bool) else type(v).__name__
+
+
+def _field_problem(name: str, hint, v) -> str | None:
+    """Why value ``v`` does not fit field ``name`` of type ``hint`` (and its LIMITS / CHOICES), or None."""
+    if hint is int:
+        if not isinstance(v, int) or isinstance(v, bool):
+            return f"'{name}' must be an integer, not {v!r} ({_kind(v)})"
+    elif hint is float:
+        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+            return f"'{name}' must be a finite number, not {v!r}"
+    elif hint is bool:
+        if not isinstance(v, bool):
+            return f"'{name}' must be true or false, not {v!r}"
+    elif hint is str:
+        if not isinstance(v, str):
+            return f"'{name}' must be text, not {v!r} ({_kind(v)})"
+    elif hint == (str | None):
+        if v is not None and not isinstance(v, str):
+            return f"'{name}' must be text or null, not {v!r} ({_kind(v)})"
+    elif hint is dict:
+        if not isinstance(v, dict):
+            return f"'{name}' must be an object, not {v!r} ({_kind(v)})"
+    if name in LIMITS and not LIMITS[name].holds(v):
+        return f"'{name}' must be {LIMITS[name].describe()}, not {v!r}"
+    if name in CHOICES and v not in CHOICES[name]:
+        return f"'{name}' must be one of {', '.join(CHOICES[name])}, not {v!r}"
+    return None
+
+
+def config_problem(cfg) -> str | None:
+    """The first field of ``cfg`` whose type or range is wrong, or that does not fit the others; None if
+    every field is valid. The types are the dataclass's annotations, the ranges ``LIMITS`` and ``CHOICES``."""
+    for f in dataclasses.fields(cfg):
+        problem = _field_problem(f.name, _HINTS[f.name], getattr(cfg, f.name))
+        if problem:
+            return problem
+    if cfg.d_model % cfg.n_heads:
+        return f"'n_heads' ({cfg.n_heads}) must divide 'd_model' ({cfg.d_model})"
+    if cfg.steps > cfg.T:
+        return f"'steps' ({cfg.steps}) must be at most 'T' ({cfg.T})"
+    return None
+
+
+def check_sampling(cfg, samples, steps, sampler) -> tuple[int, int, str]:
+    """(samples, steps, sampler) for one prediction or export: None means the config's value; anything
+    else must be in the config fields' ranges (steps at most ``cfg.T``). InputError otherwise."""
+    from lgdkit.errors import InputError
+
+    out = []
+    for name, v in (("samples", samples), ("steps", steps), ("sampler", sampler)):
+        v = getattr(cfg, name) if v is None else v
+        if name != "sampler" and isinstance(v, float) and v.is_integer():
+            v = int(v)
+        problem = _field_problem(name, str if name == "sampler" else int, v)
+        if problem is None and name == "steps" and v > cfg.T:
+            problem = f"'steps' must be at most the model's T = {cfg.T}, not {v}"
+        if problem:
+            raise InputError(problem.replace(f"'{name}'", name, 1) + ".")
+        out.append(v)
+    return out[0], out[1], out[2]
 
 
 @dataclass
@@ -113,6 +219,19 @@ class LGDConfig:
     preset: str = "cpu"
     notes: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        # Types and ranges of every field, in one place: a config.json, --set FIELD=VALUE and the Python API
+        # all build an LGDConfig, so a bad value is refused with one line before a model is built from it.
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if _HINTS[f.name] is float and isinstance(v, int) and not isinstance(v, bool):
+                setattr(self, f.name, float(v))  # JSON writes 1.0 as 1
+        problem = config_problem(self)
+        if problem:
+            from lgdkit.errors import InputError
+
+            raise InputError(f"invalid model config: {problem}.")
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -120,15 +239,23 @@ class LGDConfig:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict) -> LGDConfig:
+    def from_dict(cls, d: dict, where: str = "config.json") -> LGDConfig:
+        """Rebuild a saved config; ModelFileError naming ``where`` for unknown fields or an invalid value."""
+        from lgdkit.errors import InputError, ModelFileError
+
+        if not isinstance(d, dict):
+            raise ModelFileError(f"{where}: the model config must be a JSON object.")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
-            from lgdkit.errors import ModelFileError
+            raise ModelFileError(f"{where} has unknown fields {sorted(unknown)}: written by a newer lgdkit?")
+        try:
+            return cls(**d)
+        except InputError as err:
+            raise ModelFileError(f"{where}: {err}") from None
 
-            raise ModelFileError(f"config.json has unknown fields {sorted(unknown)}: written by a newer lgdkit?")
-        return cls(**d)
 
+_HINTS = typing.get_type_hints(LGDConfig)
 
 PRESETS: dict[str, dict] = {
     "tiny": dict(image_size=64, vision="tiny", vision_pretrained=False, d_model=64, n_heads=4, image_layers=0,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from lgdkit import __version__
+from lgdkit import __version__, jsonio
 from lgdkit.errors import ModelFileError
 from lgdkit.model.config import LGDConfig
 
@@ -89,18 +89,25 @@ def resolve_model_dir(name_or_path) -> Path:
 
 
 def read_config(model_dir: Path) -> tuple[LGDConfig, dict]:
-    try:
-        meta = json.loads((model_dir / "config.json").read_text())
-    except FileNotFoundError:
-        raise ModelFileError(f"{model_dir} has no config.json: not an lgdkit checkpoint.") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ModelFileError(f"{model_dir}/config.json is corrupted ({err.__class__.__name__}).") from None
-    if not isinstance(meta, dict) or meta.get("format") != "lgdkit" or "config" not in meta:
-        raise ModelFileError(f"{model_dir}/config.json is not an lgdkit model config.")
-    if int(meta.get("format_version", 0)) > FORMAT_VERSION:
-        raise ModelFileError(f"{model_dir} was written by a newer lgdkit (format {meta['format_version']}); "
+    if not (model_dir / "config.json").exists():
+        raise ModelFileError(f"{model_dir} has no config.json: not an lgdkit checkpoint.")
+    meta = jsonio.read_json(model_dir / "config.json", "model config", ModelFileError)
+    return config_from_meta(meta, f"{model_dir}/config.json"), meta
+
+
+def config_from_meta(meta, where: str) -> LGDConfig:
+    """The LGDConfig of a checkpoint's parsed config.json; its
+    ``format``, ``format_version`` and every config field are checked (``LGDConfig.from_dict``)."""
+    if not isinstance(meta, dict) or meta.get("format") != "lgdkit" or not isinstance(
+            meta.get("config"), dict):
+        raise ModelFileError(f"{where} is not an lgdkit model config.")
+    version = meta.get("format_version", FORMAT_VERSION)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise ModelFileError(f"{where}: format_version must be a positive integer, not {version!r}.")
+    if version > FORMAT_VERSION:
+        raise ModelFileError(f"{where} was written by a newer lgdkit (format {version}); "
                              f"this is lgdkit {__version__}.")
-    return LGDConfig.from_dict(meta["config"]), meta
+    return LGDConfig.from_dict(meta["config"], where=where)
 
 
 def load_model(name_or_path="default", device: str = "cpu", text_weights: str | None = None):
@@ -137,6 +144,11 @@ def load_model(name_or_path="default", device: str = "cpu", text_weights: str | 
         if sd[k].shape != v.shape:
             raise ModelFileError(f"{model_dir}: tensor {k} has shape {tuple(v.shape)}, "
                                  f"config says {tuple(sd[k].shape)}.")
+        if sd[k].is_floating_point() != v.is_floating_point() or (not v.is_floating_point() and v.dtype != sd[k].dtype):
+            raise ModelFileError(f"{model_dir}: tensor {k} is {str(v.dtype).replace('torch.', '')}, the model needs "
+                                 f"{str(sd[k].dtype).replace('torch.', '')}.")
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise ModelFileError(f"{model_dir}: tensor {k} holds NaN or infinite values.")
         sd[k] = v.to(sd[k].dtype)
     model.load_state_dict(sd)
     model.model_dir = str(model_dir)
@@ -150,7 +162,7 @@ def pack_model(src, dst=DEFAULT_MODEL, dtype: torch.dtype = torch.float16, sampl
     model = load_model(src)
     if samples is not None:
         model.cfg.samples = int(samples)
-    meta = json.loads((resolve_model_dir(src) / "config.json").read_text())
+    meta = jsonio.read_json(resolve_model_dir(src) / "config.json", "model config", ModelFileError)
     extra = {k: v for k, v in meta.items() if k not in ("format", "format_version", "lgdkit_version", "config")}
     extra["packed_from"] = str(src)
     return write_model_dir(model, dst, dtype=dtype, extra=extra)

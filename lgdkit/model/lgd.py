@@ -13,6 +13,7 @@ Shapes: B batch, K samples per query, N = gh·gw image patches (196 at 224 px), 
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,6 +26,8 @@ from torch import Tensor, nn
 
 from lgdkit.model.config import GRASP_DIM, LGDConfig
 from lgdkit.model.diffusion import GaussianDiffusion, contrastive_loss, gaussian_noise
+
+log = logging.getLogger(__name__)
 
 
 class GraspCodec(nn.Module):
@@ -394,6 +397,24 @@ class NullTextEncoder(nn.Module):
         return torch.zeros(B, L, self.dim), torch.zeros(B, self.dim)
 
 
+def check_outputs(grasps, attention, samples: int, hw: tuple, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """A model's raw prediction as float32 arrays, checked: grasps [samples, 6] and attention [H, W], every
+    value finite. ModelFileError naming ``source`` otherwise (a broken checkpoint or export must not hand
+    NaN grasps, or grasps of another layout, to a robot)."""
+    from lgdkit.errors import ModelFileError
+
+    g = np.asarray(grasps.detach().cpu() if isinstance(grasps, Tensor) else grasps, dtype=np.float32)
+    a = np.asarray(attention.detach().cpu() if isinstance(attention, Tensor) else attention, dtype=np.float32)
+    if g.shape != (samples, 6):
+        raise ModelFileError(f"{source} returned grasps of shape {list(g.shape)}, expected [{samples}, 6].")
+    if a.shape != tuple(hw):
+        raise ModelFileError(f"{source} returned an attention map of shape {list(a.shape)}, expected "
+                             f"{list(hw)}.")
+    if not (np.isfinite(g).all() and np.isfinite(a).all()):
+        raise ModelFileError(f"{source} returned NaN or infinite values: the model file is broken.")
+    return g, a
+
+
 class LGDCore(nn.Module):
     """The scriptable inference path: pre-processing, encoders, fusion, sampler, ranking, post-processing."""
 
@@ -432,11 +453,15 @@ class LGDCore(nn.Module):
         canvas[:, :, pad_y:pad_y + nh, pad_x:pad_x + nw] = x
         return canvas.round().clamp(0, 255).to(torch.uint8), scale, float(pad_x), float(pad_y)
 
-    def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float) -> Tensor:
-        """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox)."""
+    def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float, H: int, W: int) -> Tensor:
+        """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox).
+
+        A centre the sampler put on the grey padding is moved onto the image's nearest edge pixel, so every
+        grasp's centre lies inside the H x W image (on a 20000 x 20 image the picture is one model pixel high
+        and nearly every centre would otherwise land thousands of pixels off it)."""
         out = grasps.clone()
-        out[..., 0] = (grasps[..., 0] - pad_x) / scale
-        out[..., 1] = (grasps[..., 1] - pad_y) / scale
+        out[..., 0] = ((grasps[..., 0] - pad_x) / scale).clamp(0.0, float(W - 1))
+        out[..., 1] = ((grasps[..., 1] - pad_y) / scale).clamp(0.0, float(H - 1))
         out[..., 2] = grasps[..., 2] / scale
         out[..., 3] = grasps[..., 3] / scale
         return out
@@ -488,7 +513,7 @@ class LGDCore(nn.Module):
         img, scale, pad_x, pad_y = self.letterbox(image)
         patches = self.encode_image(img)
         x0, scores, attn = self.sample(patches, tokens, mask, seed, steps, samples, ddpm)
-        grasps = self.to_original(self.decode(x0[0], scores[0]), scale, pad_x, pad_y)
+        grasps = self.to_original(self.decode(x0[0], scores[0]), scale, pad_x, pad_y, H, W)
         return grasps, self.attention_image(attn[0], H, W, scale, pad_x, pad_y)
 
     @torch.jit.export
@@ -651,8 +676,11 @@ class LGD(nn.Module):
         Returns grasps [K, 6] (x, y, w, h, θ, score) in the original image's pixels, best first.
         ``seed`` fixes the sampler noise (None: a random seed); ``prompt_cache`` from :meth:`encode_prompt`.
         """
+        from lgdkit.model.config import check_sampling
+
         self.eval()
         cfg = self.cfg
+        samples, steps, sampler = check_sampling(cfg, samples, steps, sampler)
         t0 = time.perf_counter()
         img = torch.as_tensor(np.ascontiguousarray(image)).to(self.device)
         if prompt_cache is None:
@@ -660,21 +688,45 @@ class LGD(nn.Module):
         t1 = time.perf_counter()
         if seed is None:
             seed = int(torch.randint(0, 2**31 - 1, (1,)))
-        ddpm = (sampler or cfg.sampler) == "ddpm"
-        grasps, attn = self.core.infer_tokens(img, prompt_cache[0], prompt_cache[1], int(seed),
-                                              int(steps or cfg.steps), int(samples or cfg.samples), ddpm)
+        ddpm = sampler == "ddpm"
+        grasps, attn = self.core.infer_tokens(img, prompt_cache[0], prompt_cache[1], int(seed), steps, samples,
+                                              ddpm)
         t2 = time.perf_counter()
-        g = grasps.cpu().numpy().astype(np.float32)
+        g, attn = check_outputs(grasps, attn, samples, tuple(img.shape[:2]), getattr(self, "model_dir", "the model"))
         if top_k is not None:
             g = g[:top_k]
-        return Prediction(g, attn.cpu().numpy().astype(np.float32),
+        return Prediction(g, attn,
                           {"text": (t1 - t0) * 1e3, "image_and_sampling": (t2 - t1) * 1e3, "total": (t2 - t0) * 1e3})
 
     @torch.no_grad()
     def encode_prompt(self, prompt: str) -> Tuple[Tensor, Tensor]:
-        """A prompt's encoding, reusable across frames of a stream (``predict(..., prompt_cache=...)``)."""
+        """A prompt's encoding, reusable across frames of a stream (``predict(..., prompt_cache=...)``).
+
+        InputError for a prompt the tokenizer reads no word piece from (only control or zero-width
+        characters); a warning (logging) when it has more word pieces than the text encoder's window
+        (``text_max_len``), which then sees only the first ones."""
+        tok = self.core.tokenizer
+        if hasattr(tok, "wordpiece_ids") and hasattr(tok, "max_len"):
+            keep = int(tok.max_len) - 2
+            n = len(tok.wordpiece_ids(prompt, keep + 1))
+            if n == 0:
+                from lgdkit.errors import InputError
+
+                raise InputError(f"the prompt {prompt!r} holds no word the text encoder can read (only spaces, "
+                                 "control or zero-width characters).")
+            if n > keep:
+                log.warning("the prompt is longer than the text encoder's window of %d word pieces: it reads "
+                            "only %r...", keep, self._window_text(prompt, keep))
         tokens, mask = self.encode_prompts([prompt])
         return tokens, mask
+
+    def _window_text(self, prompt: str, keep: int) -> str:
+        """The words of ``prompt`` the text encoder reads (its first ``keep`` word pieces), for the warning."""
+        words = prompt.split()
+        for k in range(len(words), 0, -1):
+            if len(self.core.tokenizer.wordpiece_ids(" ".join(words[:k]), keep + 1)) <= keep:
+                return " ".join(words[:k])
+        return ""
 
     @torch.no_grad()
     def predict_batch(self, images: Tensor, prompts: List[str], samples: int, steps: int, seed: int = 0,

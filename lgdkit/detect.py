@@ -42,15 +42,25 @@ _PROMPT_CACHE_SIZE = 64
 
 
 def validate_prompt(prompt: Any) -> str:
-    """The prompt, stripped; raises InputError when it is not text, empty, or over MAX_PROMPT_CHARS."""
+    """The prompt, stripped; raises InputError when it is not text, holds no visible character (empty, or
+    only spaces, control or zero-width characters, which the tokenizer drops), or is over MAX_PROMPT_CHARS."""
     if not isinstance(prompt, str):
         raise InputError(f"the prompt must be text, got {type(prompt).__name__}.")
     text = prompt.strip()
-    if not text:
-        raise InputError('the prompt is empty: say what to grasp, e.g. "grasp the knife by its handle".')
+    if not has_visible_text(text):
+        what = "empty" if not text else "made of invisible characters only (control, zero-width or spaces)"
+        raise InputError(f'the prompt is {what}: say what to grasp, e.g. "grasp the knife by its handle".')
     if len(text) > MAX_PROMPT_CHARS:
         raise InputError(f"the prompt has {len(text)} characters; the limit is {MAX_PROMPT_CHARS}.")
     return text
+
+
+def has_visible_text(text: str) -> bool:
+    """Whether ``text`` holds a letter, digit, punctuation mark or symbol: something the tokenizer keeps
+    (it drops control, format/zero-width and private-use characters and lone accents, and splits at spaces)."""
+    import unicodedata
+
+    return any(unicodedata.category(c)[0] in "LNPS" for c in text)
 
 
 def _json_float(v: float) -> float:
@@ -453,30 +463,44 @@ def read_pairs(path: str | os.PathLike) -> list[Query]:
     Relative image paths resolve against the file's folder; a missing ``id`` becomes the line number.
     Every line is checked (JSON, keys, prompt, the image exists) before any is run.
     """
+    from lgdkit import jsonio
+
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"batch file not found: {p}")
+    data = jsonio.read_bytes(p, "batch file", InputError, limit=None)
+    jsonio.check_jsonl(data, f"batch file {p}", InputError)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"batch file {p} is not UTF-8 text.") from None
     queries: list[Query] = []
-    with open(p, encoding="utf-8") as f:
-        for n, line in enumerate(f, start=1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as err:
-                raise InputError(f"{p}:{n}: not valid JSON ({err.msg}).") from None
-            if not isinstance(obj, dict) or not isinstance(obj.get("image"), str) or "prompt" not in obj:
-                raise InputError(f'{p}:{n}: each line needs {{"image": path, "prompt": text, "id": ...}}.')
-            try:
-                prompt = validate_prompt(obj["prompt"])
-            except InputError as err:
-                raise InputError(f"{p}:{n}: {err}") from None
-            image = Path(obj["image"]).expanduser()
-            if not image.is_absolute():
-                image = p.parent / image
-            if not image.is_file():
-                raise InputError(f"{p}:{n}: image not found: {image}")
-            queries.append(Query(obj.get("id", n), image, prompt, n))
+    stems: dict[str, tuple[Any, int]] = {}
+    for n, line in enumerate(text.split("\n"), start=1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as err:
+            raise InputError(f"{p}:{n}: not valid JSON ({err.msg}).") from None
+        if not isinstance(obj, dict) or not isinstance(obj.get("image"), str) or "prompt" not in obj:
+            raise InputError(f'{p}:{n}: each line needs {{"image": path, "prompt": text, "id": ...}}.')
+        try:
+            prompt = validate_prompt(obj["prompt"])
+        except InputError as err:
+            raise InputError(f"{p}:{n}: {err}") from None
+        image = Path(obj["image"]).expanduser()
+        if not image.is_absolute():
+            image = p.parent / image
+        if not image.is_file():
+            raise InputError(f"{p}:{n}: image not found, or not a regular file: {image}")
+        qid = obj.get("id", n)
+        stem = _safe_stem(qid)
+        if stem in stems:  # the overlays are named by id: two queries would write one file
+            other, m = stems[stem]
+            same = (f"is already used on line {m}" if other == qid
+                    else f"and {other!r} (line {m}) name the same overlay file")
+            raise InputError(f"{p}:{n}: id {qid!r} {same}; give every query its own id.")
+        stems[stem] = (qid, n)
+        queries.append(Query(qid, image, prompt, n))
     if not queries:
         raise InputError(f"batch file {p} holds no queries.")
     return queries

@@ -3,7 +3,46 @@
 from __future__ import annotations
 
 import logging
+import os
+import re
 import sys
+import unicodedata
+
+# ANSI / VT100 escape sequences: CSI (colours, cursor moves), OSC (window titles, links), and two-byte ones.
+_ANSI = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]|\x1b\][^\x07\x1b]*(?:\x07|\x1b\\)?|\x1b[@-Z\\-_]")
+_SPACES = re.compile(r"\s+")
+
+
+def one_line(text: str, limit: int = 2000) -> str:
+    """``text`` as one printable line: terminal escape sequences removed, line breaks and tabs made spaces,
+    other control and format characters (zero-width, bidi overrides) shown escaped, at most ``limit``
+    characters. Every line the CLI writes to stderr (its error line, log and warning lines) goes through it,
+    so a file name or message cannot break the line, colour the terminal or hide text."""
+    text = _ANSI.sub("", str(text))
+    out = []
+    for c in text:
+        cat = unicodedata.category(c)
+        if c in "\n\r\t\v\f" or cat in ("Zl", "Zp"):
+            out.append(" ")
+        elif cat in ("Cc", "Cf", "Cs", "Co", "Cn"):
+            out.append(f"\\x{ord(c):02x}" if ord(c) < 256 else f"\\u{ord(c):04x}")
+        else:
+            out.append(c)
+    line = _SPACES.sub(" ", "".join(out)).strip()
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+class OneLineFormatter(logging.Formatter):
+    """A formatter whose every record is one sanitised line (``one_line``), tracebacks included."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return one_line(super().format(record), limit=10_000)
+
+
+def _warning_to_log(message, category, filename, lineno, file=None, line=None) -> None:
+    # A library's warnings.warn (torch's UserWarnings) becomes one log line instead of two or three.
+    logging.getLogger("py.warnings").warning("%s: %s", category.__name__, message)
+
 
 LOG_FORMAT = "%(levelname).1s %(name)s: %(message)s"
 
@@ -31,11 +70,20 @@ class ProgressAwareHandler(logging.StreamHandler):
 
 
 def configure_logging(verbosity: int = 0, quiet: bool = False) -> None:
-    """Called once by the CLI: WARNING with --quiet, INFO by default, DEBUG with -v."""
+    """Called once by the CLI: WARNING with --quiet, INFO by default, DEBUG with -v. Every line is one
+    sanitised line (``OneLineFormatter``); Python warnings are logged; OpenCV logs only errors."""
+    import warnings
+
     level = logging.WARNING if quiet else (logging.DEBUG if verbosity > 0 else logging.INFO)
     handler = ProgressAwareHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter(LOG_FORMAT))
+    handler.setFormatter(OneLineFormatter(LOG_FORMAT))
     logging.basicConfig(level=level, handlers=[handler])
+    warnings.showwarning = _warning_to_log
+    # OpenCV prints "[ WARN:0@0.1] ..." lines straight to stderr; read before cv2 is first imported.
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+    if "cv2" in sys.modules:
+        cv2 = sys.modules["cv2"]
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
 
 def progress(iterable=None, **kwargs):

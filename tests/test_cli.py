@@ -97,3 +97,40 @@ def test_every_option_of_every_command_has_help():
 
     walk(build_parser(), "lgdkit")
     assert not missing, missing
+
+
+NOISY_VERB = r'''
+import sys, warnings
+import lgdkit.cli.detect as verb
+from lgdkit.cli import main
+from lgdkit.errors import InputError
+
+def run(args):
+    import cv2
+    cv2.imread("/no/such/file.png")  # OpenCV would print a "[ WARN:0@...]" line
+    warnings.warn("a torch-style warning\nwith a second line", UserWarning)
+    raise InputError("bad name '\x1b[31mred\x1b[0m'\nsecond line\r\tend \u202eevil")
+
+verb.run = run
+sys.exit(main(["detect", "x.png", "grasp it"]))
+'''
+
+
+def test_every_stderr_line_is_one_sanitised_line():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", NOISY_VERB], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.splitlines()
+    assert lines[-1] == r"lgdkit detect: error: bad name 'red' second line end \u202eevil"
+    assert lines[:-1] == ["W py.warnings: UserWarning: a torch-style warning with a second line"]
+    assert "\x1b" not in proc.stderr and "WARN:" not in proc.stderr
+
+
+def test_one_line_keeps_ordinary_text():
+    from lgdkit.logutil import one_line
+
+    for text in ("grasp the mug by its handle", "Zürich 東京 ☕ (x=1.5, y=-2)", "a" * 100):
+        assert one_line(text) == text
+    assert one_line("x" * 5000).endswith("...") and len(one_line("x" * 5000)) == 2000

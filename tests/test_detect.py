@@ -2,11 +2,14 @@
 
 import json
 import math
+import os
 from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import lgdkit
 from lgdkit import imageio
@@ -268,7 +271,25 @@ def bad_inputs(tmp_path):
     tiff = cv2.imencode(".tiff", np.full((40, 40, 3), 7, np.uint8))[1].tobytes()
     (tmp_path / "cut.tiff").write_bytes(tiff[: len(tiff) // 2])
     (tmp_path / "bad.jsonl").write_text('{"image": "good.png", "prompt": "x"}\n{oops\n')
+    os.mkfifo(tmp_path / "pipe.png")
+    (tmp_path / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + (50000).to_bytes(4, "big") * 2
+                                     + b"\x08\x02\x00\x00\x00" + b"\x00" * 40)
+    (tmp_path / "dup.jsonl").write_text('{"image": "good.png", "prompt": "x", "id": "a/b"}\n'
+                                        '{"image": "good.png", "prompt": "y", "id": "a_b"}\n')
+    (tmp_path / "dup2.jsonl").write_text('{"image": "good.png", "prompt": "x"}\n'
+                                         '{"image": "good.png", "prompt": "y", "id": 1}\n')
+    (tmp_path / "deep.jsonl").write_text('{"image": "good.png", "prompt": "x", "id": ' + "[" * 100_000 + "]" * 100_000
+                                         + "}\n")
+    ansi = tmp_path / "\x1b[31mred\nline.png"
     return {
+        "fifo": ([tmp_path / "pipe.png", "grasp it"], "not a regular file"),
+        "50000x50000 header": ([tmp_path / "huge.png", "grasp it"], "50000x50000 pixels"),
+        "control-only prompt": ([good, "\x01\x02\x7f"], "invisible characters only"),
+        "zero-width prompt": ([good, "\u200b\u200d\ufeff \u2060"], "invisible characters only"),
+        "duplicate overlay ids": (["--batch", tmp_path / "dup.jsonl"], "name the same overlay file"),
+        "duplicate default id": (["--batch", tmp_path / "dup2.jsonl"], "id 1 is already used on line 1"),
+        "deep batch json": (["--batch", tmp_path / "deep.jsonl"], "nests 100001 levels"),
+        "ansi and newline in a name": ([ansi, "grasp it"], "red line.png"),
         "missing": ([tmp_path / "missing.png", "grasp it"], "not found"),
         "non-image": ([tmp_path / "notes.png", "grasp it"], "not an image"),
         "zero-size": ([tmp_path / "empty.png", "grasp it"], "empty"),
@@ -294,6 +315,7 @@ def test_bad_input_is_one_line_exit_2_before_loading_the_model(tmp_path, capfd, 
         rc, out, err = run_cli(capfd, *argv)
         assert rc == 2, case
         assert err.count("\n") == 1 and words in err and "Traceback" not in err, (case, err)
+        assert "\x1b" not in err, case
         assert out == ""
     assert fake.loads == []  # every input was checked before the model was loaded
 
@@ -428,3 +450,53 @@ def test_cli_device_auto_is_the_default_and_is_resolved(tmp_path, capsys, fake):
     assert fake.loads[0][1] == fake.loads[1][1] and fake.loads[0][1] in ("cpu", "cuda:0")
     rc, _, err = run_cli(capsys, path, "grasp it", "--device", "tpu")
     assert rc == 2 and "--device must be auto, cpu, cuda or cuda:N" in err
+
+
+invisible = st.text(st.characters(whitelist_categories=["Cc", "Cf", "Zs", "Zl", "Zp", "Mn"]), max_size=20)
+
+
+@settings(max_examples=300, deadline=None)
+@given(invisible, st.text(st.characters(whitelist_categories=["L", "N", "P", "S"]), min_size=1, max_size=3))
+def test_a_prompt_without_a_visible_character_is_refused(junk, word):
+    with pytest.raises(InputError, match="empty|invisible"):
+        validate_prompt(junk)
+    assert word in validate_prompt(junk + word + junk)
+
+
+def test_long_prompts_warn_and_invisible_ones_are_refused_by_the_model(caplog):
+    import logging
+
+    import torch
+
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    model = LGD(make_config("tiny")).eval()
+    img = np.full((40, 50, 3), 90, np.uint8)
+    window = model.cfg.text_max_len - 2
+    with caplog.at_level(logging.WARNING, logger="lgdkit.model.lgd"):
+        model.predict(img, "grasp the red mug by its handle", samples=2, steps=2)
+        assert not caplog.records
+        base = " ".join(["grasp the red mug"] * 10)  # 40 word pieces, more than the window
+        a = model.predict(img, base + " then the cup", samples=2, steps=2).grasps
+        b = model.predict(img, base + " then the knife", samples=2, steps=2).grasps
+    assert np.array_equal(a, b)  # cut at the window: why the user has to be told
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 2 and f"window of {window} word pieces" in warned[0] and "then" not in warned[0]
+    with pytest.raises(InputError, match="holds no word"):
+        model.predict(img, "\u200b\u200c\u2060", samples=2, steps=2)
+
+
+def test_grasp_centres_stay_inside_an_extreme_aspect_image():
+    import torch
+
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    model = LGD(make_config("tiny")).eval()
+    for h, w in ((20, 20000), (20000, 20), (3, 500)):
+        img = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+        g = model.predict(img, "grasp the red mug", samples=8, steps=2, seed=1).grasps
+        assert np.all((g[:, 0] >= 0) & (g[:, 0] <= w - 1) & (g[:, 1] >= 0) & (g[:, 1] <= h - 1)), (h, w, g[:, :2])

@@ -114,7 +114,7 @@ def _parse(parser: argparse.ArgumentParser, argv):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = _parse(parser, argv)
-    from lgdkit.logutil import configure_logging
+    from lgdkit.logutil import configure_logging, one_line
 
     configure_logging(args.verbose, args.quiet)
     if not getattr(args, "func", None):
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     except LgdkitError as err:
         if args.debug:
             raise
-        print(f"lgdkit {args.verb}: error: {err}", file=sys.stderr)
+        print(one_line(f"lgdkit {args.verb}: error: {err}"), file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
         logging.getLogger("lgdkit").warning("interrupted")

@@ -15,7 +15,8 @@ conversion happens here, once). What this module accepts and how it converts it:
   ``lgdkit.imageio.MAX_IMAGE_PIXELS`` or the environment variable ``LGDKIT_MAX_IMAGE_PIXELS``). The size is
   read from the file's header (PNG, JPEG, BMP, TIFF, PNM, WebP) before anything is decoded, so a small file
   that claims a huge picture costs nothing; other formats are held to OpenCV's own limit while decoding.
-- only regular files are read (a FIFO or device as a "file" would block forever).
+- only regular files are read (a FIFO or device as a "file" would block forever); a `.npy` depth map whose
+  header declares more than 4 values per allowed pixel is refused before it is loaded.
 
 Errors a user can cause (missing, empty, unreadable or too small files; a camera that does not open) raise
 :class:`lgdkit.errors.InputError` or :class:`lgdkit.errors.BackendError` with one sentence.
@@ -189,6 +190,22 @@ def image_dimensions(data) -> tuple[int, int] | None:
     return None
 
 
+def check_npy_header(p: Path, what: str) -> None:
+    """Refuse a ``.npy`` whose header declares more than ``max_image_pixels()`` elements per channel (at most
+    4 channels), before ``np.load`` allocates it: a 128-byte header can claim 37 GB."""
+    try:
+        with open(p, "rb") as f:
+            fmt = np.lib.format
+            read = fmt.read_array_header_1_0 if fmt.read_magic(f) == (1, 0) else fmt.read_array_header_2_0
+            shape, _, _ = read(f)
+    except (ValueError, OSError, SyntaxError, EOFError) as err:
+        raise InputError(f"{p} is not a plain .npy array: {err}") from None
+    n = int(np.prod(shape, dtype=object)) if shape else 1
+    if n > 4 * max_image_pixels():
+        raise InputError(f"{what} {p} declares an array of shape {tuple(shape)} ({n:,} values); the limit is "
+                         f"{4 * max_image_pixels():,} (LGDKIT_MAX_IMAGE_PIXELS sets it).")
+
+
 def _check_pixels(w: int, h: int, p: Path, what: str) -> None:
     cap = max_image_pixels()
     if w * h > cap:
@@ -281,9 +298,10 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     """
     p, data = _read_bytes(path, "depth")
     if p.suffix.lower() == ".npy":
+        check_npy_header(p, "depth map")
         try:
             arr = np.load(p, allow_pickle=False)
-        except (ValueError, OSError) as err:
+        except (ValueError, OSError, MemoryError) as err:
             raise InputError(f"{p} is not a plain .npy array: {err}") from None
     else:
         arr = _decode(p, data, cv2.IMREAD_UNCHANGED, "depth map")

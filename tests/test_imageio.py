@@ -314,3 +314,19 @@ def test_a_fifo_source_is_refused_instead_of_blocking(tmp_path, deadline):
                  lambda: VideoReader(tmp_path / "camera.png")):
         with deadline(5), pytest.raises(InputError, match="not a regular file"):
             call()
+
+
+def test_a_npy_header_claiming_37_gb_is_refused_before_loading(tmp_path):
+    from lgdkit.data.safe_load import load_npy
+    from lgdkit.errors import DataFormatError
+
+    head = "{'descr': '<f4', 'fortran_order': False, 'shape': (100000, 100000), }"
+    head += " " * (118 - len(head)) + "\n"
+    path = tmp_path / "depth.npy"
+    path.write_bytes(b"\x93NUMPY\x01\x00" + len(head).to_bytes(2, "little") + head.encode() + b"\x00" * 64)
+    with pytest.raises(InputError, match=r"shape \(100000, 100000\)"):
+        read_depth(path)
+    with pytest.raises(DataFormatError, match=r"shape \(100000, 100000\)"):
+        load_npy(path)
+    np.save(tmp_path / "ok.npy", np.ones((5, 6), np.float32))
+    assert read_depth(tmp_path / "ok.npy").shape == (5, 6) and load_npy(tmp_path / "ok.npy").shape == (5, 6)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.errors import DataFormatError
+from lgdkit.errors import DataFormatError, InputError
 
 _PLAIN_TYPES = (str, list, tuple, dict, int, float, bool, type(None))
 
@@ -130,8 +130,15 @@ def load_tensor_file(path):
 
 
 def load_npy(path) -> np.ndarray:
-    """``np.load`` of a ``.npy`` file with pickles disallowed (an object array is refused)."""
+    """``np.load`` of a ``.npy`` file with pickles disallowed (an object array is refused), its declared size
+    checked against the image pixel cap first."""
+    from lgdkit.imageio import check_npy_header
+
     path = Path(path)
+    try:
+        check_npy_header(path, "array file")
+    except InputError as err:
+        raise DataFormatError(str(err)) from None
     try:
         return np.load(path, allow_pickle=False)
     except ValueError as err:

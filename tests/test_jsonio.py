@@ -125,3 +125,11 @@ def test_json_nested_100000_deep_is_one_line_at_every_entry_point(entry, tmp_pat
     assert isinstance(info.value, LgdkitError) and "\n" not in str(info.value)
     assert "nests" in str(info.value)
     assert time.perf_counter() - t0 < 2.0
+
+
+def test_a_deep_prompts_sidecar_is_one_line(tmp_path):
+    from lgdkit.data.sidecar import PromptSidecar
+
+    (tmp_path / "prompts.json").write_text('{"objects": ' + DEEP + "}")
+    with pytest.raises(DataFormatError, match="nests 100001 levels"):
+        PromptSidecar(tmp_path / "prompts.json", "test")

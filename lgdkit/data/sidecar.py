@@ -22,11 +22,11 @@ the file and the key.
 from __future__ import annotations
 
 import fnmatch
-import json
 import string
 from dataclasses import dataclass
 from pathlib import Path
 
+from lgdkit import jsonio
 from lgdkit.errors import DataFormatError
 
 PROMPTS_FILE = "prompts.json"
@@ -72,12 +72,7 @@ class PromptSidecar:
 
     def __init__(self, path, default_source: str):
         self.path = path = Path(path)
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except UnicodeDecodeError:
-            raise DataFormatError(f"{path} is not UTF-8 text.") from None
-        except json.JSONDecodeError as e:
-            raise DataFormatError(f"{path} is not valid JSON (line {e.lineno}: {e.msg}).") from None
+        doc = jsonio.read_json(path, "prompts file")  # bounded: depth, size, a regular file
         if not isinstance(doc, dict):
             raise DataFormatError(f"{path} must hold a JSON object with an 'objects' mapping.")
         unknown = sorted(set(doc) - _TOP_KEYS)

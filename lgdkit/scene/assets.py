@@ -21,7 +21,6 @@ library also has (``mug``, ``knife``, ...) keeps that category's split and noun.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -72,10 +71,9 @@ class AssetLibrary:
         if not index.is_file():
             raise InputError(f"{self.root} is not an asset library (no {INDEX_FILE}); build one with "
                              "'lgdkit data assets build' (docs/formats.md, 'Asset libraries').")
-        try:
-            doc = json.loads(index.read_text())
-        except (OSError, ValueError) as e:
-            raise DataFormatError(f"{index} is not valid JSON ({e}).") from None
+        from lgdkit.jsonio import read_json
+
+        doc = read_json(index, "asset index")
         if not isinstance(doc, dict) or doc.get("format") != ASSETS_FORMAT or not isinstance(doc.get("assets"), list):
             raise DataFormatError(f"{index} is not an lgdkit asset index (format {ASSETS_FORMAT!r} expected).")
         self.assets: list[Asset] = []

@@ -1,4 +1,4 @@
-"""The backend contract, run on the fake twin and on the pybullet sim."""
+"""The backend contract (docs/robot.md), run on every registered backend: sim, fake, replay, and any other."""
 
 import numpy as np
 import pytest
@@ -7,24 +7,45 @@ from lgdkit.backends import Observation, available_robots, create_robot, load_pr
 from lgdkit.errors import BackendError, InputError
 
 
-def _ready(robot, name):
-    if name == "sim":
-        from lgdkit.scene.builder import sample_scene_spec
-        from lgdkit.scene.camera import sample_camera
+def _sim_scene(robot):
+    from lgdkit.scene.builder import sample_scene_spec
+    from lgdkit.scene.camera import sample_camera
 
-        rng = np.random.default_rng(3)
-        robot.world.load_scene(sample_scene_spec(rng, (2, 2), "plain"), sample_camera(rng, 224, "plain"))
+    rng = np.random.default_rng(3)
+    robot.load_scene(sample_scene_spec(rng, (2, 2), "plain"), sample_camera(rng, 224, "plain"))
 
 
-@pytest.mark.parametrize("name", ["fake", "sim"])
-def test_backend_contract(name):
-    robot = create_robot(name)
+def _fake_recording(folder):
+    """Three frames of the fake camera, written by the frame recorder (the replay backend's input)."""
+    from lgdkit.backends.fake import FakeCamera
+    from lgdkit.backends.replay import FrameRecorder
+
+    with FrameRecorder(FakeCamera(load_profile("iiwa_2f85_sim")), folder) as cam:
+        for _ in range(3):
+            cam.observe()
+    return folder
+
+
+# What a backend needs before the contract can run on it: (arguments to create_robot, set-up once connected).
+# A backend that needs nothing has no entry; one that cannot be built here (hardware) must say so in its entry.
+_SETUP = {
+    "sim": (lambda tmp: {}, _sim_scene),
+    "replay": (lambda tmp: {"recording": _fake_recording(tmp / "rec")}, None),
+}
+
+
+@pytest.mark.parametrize("name", available_robots())
+def test_backend_contract(name, tmp_path):
+    make_args, ready = _SETUP.get(name, (lambda tmp: {}, None))
+    robot = create_robot(name, **make_args(tmp_path))
     prof = robot.profile
     with pytest.raises(BackendError, match="not connected"):
         robot.arm.joint_state()
     with robot:
         assert robot.arm.is_connected and robot.gripper.is_connected and robot.camera.is_connected
-        _ready(robot, name)
+        if ready is not None:
+            ready(robot)
+        assert isinstance(robot.ground_truth, bool)
         home = np.asarray(prof.arm.home_rad)
         st = robot.arm.joint_state()
         assert st.positions_rad.shape == (7,) and st.velocities_rad_s.shape == (7,)
@@ -57,13 +78,16 @@ def test_backend_contract(name):
         st = g.close(force_n=20.0)
         assert st.width_m < 2e-3 and st.state == "reached"
         assert g.status().faults == ()
+        q = robot.arm.joint_positions()
+        robot.wait(0.05)  # holding still: the arm stays where it is
+        assert np.allclose(robot.arm.joint_positions(), q, atol=1e-3)
     assert not robot.arm.is_connected and not robot.camera.is_connected
     with pytest.raises(BackendError):
         robot.camera.observe()
 
 
 def test_registry_and_profiles(tmp_path):
-    assert {"fake", "sim"} <= set(available_robots())
+    assert {"fake", "replay", "sim"} <= set(available_robots())
     with pytest.raises(InputError, match="Unknown robot backend 'ur5'"):
         create_robot("ur5")
     with pytest.raises(InputError, match="not found"):
@@ -83,7 +107,7 @@ def test_registry_and_profiles(tmp_path):
 def test_sim_can_gripper_drives_the_fingers():
     robot = create_robot("sim", gripper="can")
     with robot:
-        _ready(robot, "sim")
+        _sim_scene(robot)
         st = robot.gripper.move(0.04, speed_m_s=0.2)
         assert st.state == "reached" and st.width_m == pytest.approx(0.04, abs=2e-3)
         # The simulated fingers really moved (read from pybullet, not from the CAN status).

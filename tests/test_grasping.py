@@ -141,8 +141,6 @@ def test_can_gripper_trial_and_recording(tmp_path):
 def test_model_detector_without_a_model_says_so(tmp_path):
     with pytest.raises((ModelFileError, NotAvailableError), match="--detector oracle|not available"):
         run_trials("grasp the red mug", detector="model", model=str(tmp_path / "no_such_model"))
-    with pytest.raises(InputError, match="backend 'fake'"):
-        run_trials("grasp the red mug", backend="fake", detector="oracle")
 
 
 def test_model_detector_adapter(monkeypatch):
@@ -254,7 +252,7 @@ def test_bench_sim_rows_and_a_model_that_cannot_load(capsys):
 def test_backprojection_removes_a_calibrations_distortion():
     import cv2
 
-    from lgdkit.grasping import _backproject
+    from lgdkit.grasping.pose import _backproject
 
     K = intrinsics(224, 224, 50.0)
     dist = np.array([0.05, -0.2, 0.001, -0.001, 0.0])

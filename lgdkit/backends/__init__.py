@@ -4,7 +4,11 @@ Families, by name (``create_robot(name, ...)``):
 
 - ``sim``: pybullet (DIRECT, optional GUI), the KUKA iiwa with a 2F-85-like gripper, the data generator's
   table, objects and camera model (``sim.py``);
-- ``fake``: an in-memory twin with perfect tracking and a kinematic gripper, for tests (``fake.py``).
+- ``fake``: an in-memory twin with perfect tracking, a kinematic gripper and a synthetic camera (``fake.py``);
+- ``replay``: the fake arm and gripper with a camera that plays back recorded RGB-D frames (``replay.py``;
+  ``recording=DIR``, written by ``lgdkit grasp --record-frames DIR``).
+
+A new family registers a factory with ``register_robot`` (docs/robot.md: "Adding a backend").
 
 Grippers, by name (``gripper=``): the family's own (``sim`` / ``fake``) or ``can`` (``can_gripper.py``:
 python-can driver for lgdkit's minimal CAN gripper protocol; in the sim, a simulated CAN device drives the
@@ -32,7 +36,7 @@ __all__ = ["ArmBackend", "CameraBackend", "GripperBackend", "GripperStatus", "Jo
            "RobotProfile", "load_profile", "create_robot", "register_robot", "available_robots"]
 
 _FACTORIES: dict = {}
-_BUILTIN = {"sim": "lgdkit.backends.sim", "fake": "lgdkit.backends.fake"}
+_BUILTIN = {"sim": "lgdkit.backends.sim", "fake": "lgdkit.backends.fake", "replay": "lgdkit.backends.replay"}
 
 
 def register_robot(name: str):

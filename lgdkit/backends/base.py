@@ -299,7 +299,7 @@ class ArmBackend(_Connectable, ABC):
 
 
 class GripperBackend(_Connectable, ABC):
-    """A parallel gripper. Subclasses implement ``_move``, ``_status`` and ``_stop``."""
+    """A parallel gripper. Subclasses implement ``_move`` and ``_status``."""
 
     def __init__(self, profile: RobotProfile):
         self.profile = profile
@@ -352,7 +352,13 @@ class CameraBackend(_Connectable, ABC):
 
 
 class Robot(_ConnectedWhileIn):
-    """An arm, a gripper and a camera that connect and disconnect together (``with Robot(...) as r:``)."""
+    """An arm, a gripper and a camera that connect and disconnect together (``with Robot(...) as r:``).
+
+    ``ground_truth``: whether the backend knows the world's true state (the simulator, ``SimRobot``); a
+    robot without it cannot judge whether it grasped the right object, only what its gripper reports.
+    """
+
+    ground_truth = False
 
     def __init__(self, profile: RobotProfile, arm: ArmBackend, gripper: GripperBackend, camera: CameraBackend):
         self.profile, self.arm, self.gripper, self.camera = profile, arm, gripper, camera
@@ -377,6 +383,10 @@ class Robot(_ConnectedWhileIn):
 
     def home(self) -> None:
         self.arm.move_joints(self.profile.arm.home_rad)
+
+    def wait(self, seconds: float) -> None:
+        """Let ``seconds`` pass with the robot holding still (real time here; a twin advances its own clock)."""
+        time.sleep(seconds)
 
 
 def rate_sleeper(dt_s: float):

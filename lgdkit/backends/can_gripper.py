@@ -42,7 +42,7 @@ Host rules (``CanGripper``), the same in docs/robot.md:
 Any python-can interface works (``[can]`` in the robot profile: interface, channel, bitrate, fd, data_bitrate,
 and ``[can.bus_options]`` for anything else the interface takes). Tests and the
 simulation use the ``virtual`` interface with ``SimulatedCanGripper``, a device that answers on the bus and
-drives a plant: the kinematic model of ``fake.py`` or, in the sim, the simulated fingers.
+drives a plant: the kinematic model of ``gripper_model.py`` or, in the sim, the simulated fingers.
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ import time
 
 from lgdkit.backends.base import GripperBackend, GripperStatus
 from lgdkit.backends.config import RobotProfile
+from lgdkit.backends.gripper_model import KinematicGripperModel, status_from_model
 from lgdkit.errors import BackendError, GripperFaultError, GripperTimeoutError, HeartbeatLostError
 
 log = logging.getLogger(__name__)
@@ -295,7 +296,7 @@ class SimulatedCanGripper:
     """A gripper device on a CAN bus (its own thread), for tests and the simulation.
 
     ``plant`` implements ``apply(target_m, speed_m_s, force_n)``, ``advance(dt_s)`` and
-    ``read() -> (width_m, force_n, settled)`` (``fake.KinematicGripperModel`` by default; the sim passes its
+    ``read() -> (width_m, force_n, settled)`` (``gripper_model.KinematicGripperModel`` by default; the sim passes its
     fingers). Test hooks: ``faults`` (bits reported in every status), ``heartbeat_enabled``, ``respond``
     (False: commands are ignored and no status is sent, as if the device hung while its heartbeat task runs),
     ``opcodes_received`` (every command's opcode, in order), ``persistent_faults`` (bits RESET cannot clear).
@@ -304,8 +305,6 @@ class SimulatedCanGripper:
     def __init__(self, channel: str, node_id: int = 1, interface: str = "virtual", plant=None,
                  stroke_m: float = 0.085, max_force_n: float = 235.0, status_period_s: float = 0.02,
                  heartbeat_period_s: float = 0.1, tick_s: float = 0.002, bitrate: int = 500_000):
-        from lgdkit.backends.fake import KinematicGripperModel
-
         self.channel, self.node_id, self.interface, self.bitrate = channel, node_id, interface, bitrate
         self.plant = plant if plant is not None else KinematicGripperModel(stroke_m)
         self.stroke_m, self.max_force_n = stroke_m, max_force_n
@@ -360,9 +359,7 @@ class SimulatedCanGripper:
             return "fault", width, force
         if self._target_m is None:
             return "idle", width, force
-        if not settled:
-            return "moving", width, force
-        return ("reached" if abs(width - self._target_m) < 1e-3 else "holding"), width, force
+        return status_from_model(width, self._target_m, settled), width, force
 
     def _send_status(self) -> None:
         state, width, force = self._current_state()

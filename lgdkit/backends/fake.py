@@ -1,16 +1,19 @@
 """The ``fake`` backend: an in-memory twin of a robot for tests (no physics, no sleeping).
 
 - ``FakeArm`` tracks every set-point perfectly and records what it was sent (``commands``).
-- ``FakeGripper`` runs ``KinematicGripperModel``: fingers move at the commanded speed and stop on an object
-  of width ``object_width_m`` (if set) when closing past it. The simulated CAN gripper device uses the same
-  model as its plant.
-- ``FakeCamera`` renders a synthetic top-down view: a grey table plane 0.7 m below the camera with one red box
-  on it, exact depth and intrinsics.
+- ``FakeGripper`` runs ``gripper_model.KinematicGripperModel``: fingers move at the commanded speed and stop
+  on an object of width ``object_width_m`` when closing past it. In the fake robot that width comes from
+  ``FakeBox``: closing with the tool centre inside the box, the fingers stop on its side.
+- ``FakeCamera`` renders a synthetic 320x240 top-down view: a grey table plane (base z = 0) 0.7 m below the
+  camera with the red ``FakeBox`` on it, exact depth and intrinsics.
+- ``FakeRobot.wait`` advances the twin's clock without sleeping.
+
+The fake robot has no ground truth of a trial's success (``Robot.ground_truth`` False), like a real one.
 """
 
 from __future__ import annotations
 
-import threading
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,6 +28,7 @@ from lgdkit.backends.base import (
     Robot,
 )
 from lgdkit.backends.config import RobotProfile
+from lgdkit.backends.gripper_model import KinematicGripperModel, status_from_model
 from lgdkit.errors import GripperTimeoutError, InputError
 
 
@@ -48,61 +52,37 @@ class FakeArm(ArmBackend):
         self.time_s += self.dt_s
 
 
-class KinematicGripperModel:
-    """A gripper plant: ``apply(target, speed, force)`` then ``advance(dt)``; thread-safe.
+@dataclass(frozen=True)
+class FakeBox:
+    """The fake scene's one object: an axis-aligned box on the table (base frame, metres)."""
 
-    Closing stops at ``object_width_m`` (an object between the pads) when the target is narrower; the
-    force read back is then the commanded force.
-    """
+    centre_xy_m: tuple = (0.6, 0.0)
+    size_m: tuple = (0.04, 0.06, 0.05)
 
-    def __init__(self, stroke_m: float = 0.085, width_m: float | None = None):
-        self.stroke_m = stroke_m
-        self.width_m = stroke_m if width_m is None else width_m
-        self.target_m = self.width_m
-        self.speed_m_s = 0.1
-        self.command_force_n = 0.0
-        self.object_width_m: float | None = None
-        self._lock = threading.Lock()
-
-    def apply(self, target_m: float, speed_m_s: float, force_n: float) -> None:
-        with self._lock:
-            self.target_m = float(np.clip(target_m, 0.0, self.stroke_m))
-            self.speed_m_s = float(speed_m_s)
-            self.command_force_n = float(force_n)
-
-    def _stop_m(self) -> float:
-        obj = self.object_width_m
-        if obj is not None and self.target_m < obj <= self.width_m + 1e-9:
-            return obj
-        return self.target_m
-
-    def advance(self, dt_s: float) -> None:
-        with self._lock:
-            step = self.speed_m_s * dt_s
-            self.width_m += float(np.clip(self._stop_m() - self.width_m, -step, step))
-
-    def read(self) -> tuple[float, float, bool]:
-        """(width_m, force_n, settled): settled = no longer moving towards its target."""
-        with self._lock:
-            stop = self._stop_m()
-            settled = abs(self.width_m - stop) < 1e-9
-            on_object = settled and stop != self.target_m
-            return self.width_m, (self.command_force_n if on_object else 0.0), settled
-
-
-def status_from_model(width_m: float, target_m: float, force_n: float, settled: bool) -> str:
-    if not settled:
-        return "moving"
-    return "reached" if abs(width_m - target_m) < 1e-3 else "holding"
+    def width_between_jaws(self, T_base_tcp: np.ndarray) -> float | None:
+        """The box's extent along the closing axis if the tool centre is inside it, else None."""
+        p = np.asarray(T_base_tcp)[:3, 3]
+        half = np.array(self.size_m) / 2
+        inside = np.all(np.abs(p[:2] - self.centre_xy_m) <= half[:2]) and 0.0 <= p[2] <= self.size_m[2]
+        if not inside:
+            return None
+        axis = np.asarray(T_base_tcp)[:3, 0]
+        return float(abs(axis[0]) * self.size_m[0] + abs(axis[1]) * self.size_m[1])
 
 
 class FakeGripper(GripperBackend):
-    def __init__(self, profile: RobotProfile, model: KinematicGripperModel | None = None, dt_s: float = 0.01):
+    """``between_jaws()``: the width of what is between the pads when a move starts (None: nothing)."""
+
+    def __init__(self, profile: RobotProfile, model: KinematicGripperModel | None = None, dt_s: float = 0.01,
+                 between_jaws=None):
         super().__init__(profile)
         self.model = model or KinematicGripperModel(profile.gripper.stroke_m)
         self.dt_s = dt_s
+        self.between_jaws = between_jaws
 
     def _move(self, width_m, speed_m_s, force_n) -> GripperStatus:
+        if self.between_jaws is not None:
+            self.model.object_width_m = self.between_jaws()
         self.model.apply(width_m, speed_m_s, force_n)
         for _ in range(int(self.cfg.settle_timeout_s / self.dt_s)):
             self.model.advance(self.dt_s)
@@ -112,14 +92,15 @@ class FakeGripper(GripperBackend):
 
     def _status(self) -> GripperStatus:
         w, f, settled = self.model.read()
-        return GripperStatus(status_from_model(w, self.model.target_m, f, settled), w, f)
+        return GripperStatus(status_from_model(w, self.model.target_m, settled), w, f)
 
 
 class FakeCamera(CameraBackend):
-    """A synthetic 640x480 view straight down from 0.7 m above the base-frame point (0.6, 0, 0)."""
+    """A synthetic view (320x240 by default) straight down from 0.7 m above the base-frame point (0.6, 0, 0)."""
 
-    def __init__(self, profile: RobotProfile, width_px: int = 320, height_px: int = 240):
+    def __init__(self, profile: RobotProfile, width_px: int = 320, height_px: int = 240, box: FakeBox = FakeBox()):
         self.profile = profile
+        self.box = box
         self.width_px, self.height_px = width_px, height_px
         f = 0.9 * width_px
         self.K = np.array([[f, 0, width_px / 2], [0, f, height_px / 2], [0, 0, 1.0]])
@@ -131,25 +112,34 @@ class FakeCamera(CameraBackend):
         h, w = self.height_px, self.width_px
         depth = np.full((h, w), 0.7, np.float32)
         rgb = np.full((h, w, 3), 128, np.uint8)
-        # A 6 x 4 x 5 cm box at the image centre (its top 0.65 m from the camera).
-        hw = int(round(0.03 / 0.65 * self.K[0, 0]))
-        hh = int(round(0.02 / 0.65 * self.K[1, 1]))
+        # The box at the image centre: its top 0.65 m from the camera, base y along the image's x.
+        top_m = 0.7 - self.box.size_m[2]
+        hw = int(round(self.box.size_m[1] / 2 / top_m * self.K[0, 0]))
+        hh = int(round(self.box.size_m[0] / 2 / top_m * self.K[1, 1]))
         cy, cx = h // 2, w // 2
-        depth[cy - hh:cy + hh, cx - hw:cx + hw] = 0.65
+        depth[cy - hh:cy + hh, cx - hw:cx + hw] = top_m
         rgb[cy - hh:cy + hh, cx - hw:cx + hw] = (200, 30, 30)
         self.frames += 1
         return Observation(rgb, depth, self.K.copy(), self.T_base_camera.copy(), float(self.frames))
 
 
+class FakeRobot(Robot):
+    def wait(self, seconds: float) -> None:
+        self.arm.time_s += seconds
+
+
 @register_robot("fake")
-def make_fake_robot(profile: RobotProfile, gripper: str | None = None, **kwargs) -> Robot:
+def make_fake_robot(profile: RobotProfile, gripper: str | None = None, gui: bool = False, camera=None,
+                    **kwargs) -> Robot:
+    """The fake arm and gripper with ``camera`` (default: ``FakeCamera``); ``gui`` is ignored (nothing to show)."""
     arm = FakeArm(profile)
+    box = FakeBox()
     if gripper in (None, "fake", "sim"):
-        grip = FakeGripper(profile)
+        grip = FakeGripper(profile, between_jaws=lambda: box.width_between_jaws(arm.tcp_pose()))
     elif gripper == "can":
         from lgdkit.backends.can_gripper import CanGripper
 
         grip = CanGripper(profile, **kwargs)
     else:
         raise InputError(f"Unknown gripper '{gripper}' (fake, can).")
-    return Robot(profile, arm, grip, FakeCamera(profile))
+    return FakeRobot(profile, arm, grip, camera if camera is not None else FakeCamera(profile, box=box))

@@ -9,7 +9,7 @@ it moves, waiting code calls ``world.step``), so a trial is deterministic for a 
 ``gripper="can"`` puts lgdkit's CAN protocol between the loop and the fingers: a ``SimulatedCanGripper``
 answers on a private ``virtual`` channel and drives the simulated fingers; the driver (``CanGripper``) steps
 the physics while it waits for the device. Ground truth for the oracle detector and for judging a trial is
-in ``Observation.extras`` (``seg``) and ``SimWorld`` (object poses).
+in ``Observation.extras`` (``seg``) and ``SimRobot`` (scene, object poses, table, simulated time).
 """
 
 from __future__ import annotations
@@ -397,6 +397,44 @@ def world_pose(position, quaternion_xyzw) -> np.ndarray:
     return pose_matrix(position, quaternion_xyzw)
 
 
+class SimRobot(Robot):
+    """The simulated robot: the bases, plus what only a simulator has (``ground_truth`` is True).
+
+    A scene to set (``load_scene``), the true object positions (``object_ids``, ``object_position``), the
+    table top (``table_z_base_m``) and simulated time (``wait`` steps the physics, ``time_s``). ``world`` is
+    the ``SimWorld`` itself, for what renders or steps it directly (the trial recorder, calibration).
+    """
+
+    ground_truth = True
+
+    def __init__(self, profile: RobotProfile, arm, gripper, camera, world: SimWorld):
+        super().__init__(profile, arm, gripper, camera)
+        self.world = world
+
+    def wait(self, seconds: float) -> None:
+        self.world.step(int(round(seconds / self.profile.sim.time_step_s)))
+
+    @property
+    def time_s(self) -> float:
+        return self.world.time_s
+
+    def load_scene(self, spec, camera) -> None:
+        """Reset the world to ``spec`` (a ``lgdkit.scene`` SceneSpec) seen by ``camera``, the robot at home."""
+        self.world.load_scene(spec, camera)
+
+    def object_ids(self) -> list[int]:
+        return self.world.object_ids()
+
+    def object_position(self, object_id: int) -> np.ndarray:
+        """World position of a scene object (its bounding-box centre)."""
+        return self.world.object_position(object_id)
+
+    def table_z_base_m(self) -> float:
+        """The current scene's table top, in the robot's base frame."""
+        top = self.world.built.spec.table.top_z
+        return float((self.world.T_base_world @ np.array([0.0, 0.0, top, 1.0]))[2])
+
+
 @register_robot("sim")
 def make_sim_robot(profile: RobotProfile, gripper: str | None = None, gui: bool = False, **kwargs) -> Robot:
     world = SimWorld(profile, gui=gui)
@@ -406,6 +444,4 @@ def make_sim_robot(profile: RobotProfile, gripper: str | None = None, gui: bool 
         grip = SimCanGripper(profile, world)
     else:
         raise InputError(f"Unknown gripper '{gripper}' for the sim backend (sim, can).")
-    robot = Robot(profile, SimArm(profile, world), grip, SimCamera(profile, world))
-    robot.world = world
-    return robot
+    return SimRobot(profile, SimArm(profile, world), grip, SimCamera(profile, world), world)

@@ -143,8 +143,8 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the
     result lists them."""
     from lgdkit.data.formats import open_dataset
+    from lgdkit.data.split import Subset
     from lgdkit.prepare import prepare
-    from lgdkit.train import Subset
 
     if isinstance(model, str):
         from lgdkit.model.io import load_model

@@ -108,33 +108,6 @@ def lr_at(step: int, total: int, opts: TrainOptions) -> float:
     return opts.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
 
 
-def split_val(reader, fraction: float = 0.05, limit: int | None = 256, seed: int = 0):
-    """Indices (train, val) split by scene (never the same image in both); at most ``limit`` val samples."""
-    scene_of = [getattr(reader[i], "scene_id", None) or str(reader[i].image) for i in range(len(reader))]
-    scenes = sorted(set(scene_of))
-    rng = np.random.default_rng(seed)
-    n_val = max(1, int(round(len(scenes) * fraction))) if len(scenes) > 1 else 0
-    val_scenes = set(rng.choice(scenes, n_val, replace=False).tolist()) if n_val else set()
-    val = [i for i, s in enumerate(scene_of) if s in val_scenes][:limit]
-    train = [i for i, s in enumerate(scene_of) if s not in val_scenes]
-    return train, val
-
-
-class Subset:
-    def __init__(self, reader, idx):
-        self.reader, self.idx, self.root = reader, list(idx), reader.root
-        self.format_name = getattr(reader, "format_name", "")
-
-    def __len__(self):
-        return len(self.idx)
-
-    def __getitem__(self, i):
-        return self.reader[self.idx[i]]
-
-    def __getattr__(self, name):
-        return getattr(self.reader, name)
-
-
 def _save(run: Path, model, ema: dict, opt, step: int, epoch: int, opts: TrainOptions, summary: dict) -> None:
     from lgdkit.model.io import trainable_state, write_model_dir
 
@@ -152,11 +125,36 @@ def _save(run: Path, model, ema: dict, opt, step: int, epoch: int, opts: TrainOp
 
 
 def train(opts: TrainOptions) -> dict:
-    from lgdkit.data.formats import open_dataset
-    from lgdkit.evaluate import score_prepared
-    from lgdkit.model.lgd import LGD
-    from lgdkit.prepare import prepare
+    """Train (or resume) the run ``opts.out``; returns its summary (also saved in the checkpoint)."""
+    run = _open_run(opts)
+    model = _build_model(opts, run)
+    data = _load_data(opts, run, model)
+    return _loop(opts, run, model, data)
 
+
+@dataclass
+class _Run:
+    """Where a run is and what it resumes: its folder, this process's rank in ``world``, the device, the
+    model config and the resumed ``train_state.pt`` (None for a new run)."""
+
+    out: Path
+    rank: int
+    world: int
+    device: torch.device
+    cfg: object
+    state: dict | None
+
+
+@dataclass
+class _Data:
+    prep: object
+    val_prep: object
+    val_reader: object
+    prepare_s: float
+
+
+def _open_run(opts: TrainOptions) -> _Run:
+    """The process group, the device, and the run folder: a new run's config, or a resumed run's state."""
     rank, world, local_rank = _dist()
     if opts.threads:
         torch.set_num_threads(opts.threads)
@@ -165,16 +163,16 @@ def train(opts: TrainOptions) -> dict:
     device = torch.device(resolve_device(opts.device))
     if device.type == "cuda" and world > 1:  # one GPU per process
         device = torch.device(f"cuda:{local_rank}")
-    run = Path(opts.out)
-    ckpt = run / "checkpoint"
+    out = Path(opts.out)
+    ckpt = out / "checkpoint"
     state = None
     if opts.resume:
         if not (ckpt / "train_state.pt").exists():
-            old = run / "checkpoint.old"
+            old = out / "checkpoint.old"
             if (old / "train_state.pt").exists():
                 ckpt = old
             else:
-                raise InputError(f"--resume: {run} has no checkpoint to resume from.")
+                raise InputError(f"--resume: {out} has no checkpoint to resume from.")
         try:
             state = torch.load(ckpt / "train_state.pt", weights_only=True)
         except Exception as err:  # corrupted file: say which
@@ -184,39 +182,44 @@ def train(opts: TrainOptions) -> dict:
         cfg, _ = read_config(ckpt)
     else:
         if (ckpt / "config.json").exists():
-            raise InputError(f"{run} already holds a checkpoint: pass --resume to continue it or choose another --out.")
+            raise InputError(f"{out} already holds a checkpoint: pass --resume to continue it or choose another --out.")
         cfg = _initial_config(opts)
     if opts.stage not in ("all", "scorer"):
         raise InputError(f"unknown --stage '{opts.stage}': choose all or scorer.")
     if state is not None:
         was = json.loads(state.get("options", "{}")).get("stage", "all")
         if was != opts.stage:
-            raise InputError(f"--resume: {run} is a --stage {was} run; pass --stage {was} to continue it.")
+            raise InputError(f"--resume: {out} is a --stage {was} run; pass --stage {was} to continue it.")
     if opts.stage == "scorer" and not (cfg.score_head and cfg.head == "lgd"):
         raise InputError("--stage scorer trains an LGD model's learned ranking: pass --init MODEL (or --resume a "
                          "scorer run).")
-    torch.manual_seed(opts.seed + rank)
-    model = LGD(cfg, text_weights=opts.text_weights).to(device)
-    if state is None and opts.init:
-        from lgdkit.model.io import load_model
+    return _Run(out, rank, world, device, cfg, state)
 
-        start = load_model(opts.init, text_weights=opts.text_weights)
-        weights, grown = grow_layers(model, start)
-        # every init tensor must land somewhere, in its shape, and only the grown layers and the scorer start
-        # fresh (e.g. --set d_model=..., or fewer layers or feature channels than the init model: refused)
-        own = model.state_dict()
-        misfit = [f"{k} is {tuple(v.shape)} there, {tuple(own[k].shape)} here"
-                  for k, v in sorted(weights.items()) if k in own and own[k].shape != v.shape]
-        misfit += sorted(k for k in weights if k not in own)
-        misfit += sorted(k for k in own if k not in weights and not k.startswith(("core.head.scorer.", *grown)))
-        if misfit:
-            raise InputError(f"--init {opts.init}: its weights do not fit the overridden config (e.g. {misfit[0]}).")
-        model.load_state_dict(weights, strict=False)
-        del start
+
+def _build_model(opts: TrainOptions, run: _Run):
+    """The model of the run's config, started from ``--init`` (grown to fit, ``lgdkit.model.grow``) for a new
+    run; in the scorer stage everything but the learned ranking is frozen."""
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(opts.seed + run.rank)
+    model = LGD(run.cfg, text_weights=opts.text_weights).to(run.device)
+    if run.state is None and opts.init:
+        from lgdkit.model.grow import init_from
+
+        init_from(model, opts.init, opts.text_weights)
     model.stage = opts.stage
-    if opts.stage == "scorer":  # everything frozen but the learned ranking
+    if opts.stage == "scorer":
         for n, p in model.named_parameters():
             p.requires_grad_(n.startswith("core.head.scorer."))
+    return model
+
+
+def _load_data(opts: TrainOptions, run: _Run, model) -> _Data:
+    """The training samples (held-out prompt templates left out) and the validation set (``--val-data``, else
+    a held-out 5 % of the training scenes), prepared for the model (``lgdkit.prepare``)."""
+    from lgdkit.data.formats import open_dataset
+    from lgdkit.data.split import Subset, split_val
+    from lgdkit.prepare import prepare
 
     reader = open_dataset(opts.data, opts.format)
     if len(reader) == 0:
@@ -235,18 +238,27 @@ def train(opts: TrainOptions) -> dict:
         tr_idx = [i for i in tr_idx if reader[i].template not in heldout]
     t0 = time.perf_counter()
     prep = prepare(Subset(reader, tr_idx), model, empty_prompt=opts.empty_prompt, seed=opts.seed,
-                   show_progress=opts.progress and rank == 0)
+                   show_progress=opts.progress and run.rank == 0)
     val_prep = prepare(val_reader, model, empty_prompt=opts.empty_prompt, show_progress=False) if val_reader else None
-    prep_s = time.perf_counter() - t0
+    return _Data(prep, val_prep, val_reader, time.perf_counter() - t0)
 
+
+def _loop(opts: TrainOptions, run: _Run, model, data: _Data) -> dict:
+    """The optimiser steps, epoch by epoch over a seeded permutation (each rank its shard), with metrics,
+    validation and checkpoints on their schedules; ends at ``total`` steps or at ``--stop-after``."""
+    from lgdkit.evaluate import score_prepared
+
+    rank, world, out = run.rank, run.world, run.out
+    prep, val_prep = data.prep, data.val_prep
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
     names = [n for n, p in model.named_parameters() if p.requires_grad]
     ema = {n: p.detach().clone() for n, p in model.named_parameters() if p.requires_grad}
     step, epoch = 0, 0
-    if state is not None:
+    if run.state is not None:
+        state = run.state
         model.load_state_dict(state["model"], strict=False)
-        ema = {k: v.to(device) for k, v in state["ema"].items()}
+        ema = {k: v.to(run.device) for k, v in state["ema"].items()}
         opt.load_state_dict(state["optimizer"])
         step, epoch = int(state["step"]), int(state["epoch"])
         torch.set_rng_state(state["torch_rng"])
@@ -257,30 +269,30 @@ def train(opts: TrainOptions) -> dict:
     per_rank = opts.batch_size
     steps_per_epoch = max(1, len(prep) // (per_rank * world))
     total = opts.max_steps or int(math.ceil(opts.epochs * steps_per_epoch))
-    metrics = run / "metrics.jsonl"
+    end = total if opts.stop_after is None else min(total, opts.stop_after)
+    metrics = out / "metrics.jsonl"
     if rank == 0:
-        run.mkdir(parents=True, exist_ok=True)
-        (run / "options.json").write_text(json.dumps(dataclasses.asdict(opts), indent=2))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "options.json").write_text(json.dumps(dataclasses.asdict(opts), indent=2))
     summary = {"samples": len(prep), "val_samples": len(val_prep) if val_prep else 0, "world_size": world,
-               "prepare_s": round(prep_s, 1), "total_steps": total, "warmup_steps": warmup_for(opts, total)}
+               "prepare_s": round(data.prepare_s, 1), "total_steps": total, "warmup_steps": warmup_for(opts, total)}
     if rank == 0 and warmup_for(opts, total) >= total:
         log.warning("--warmup-steps %d is not shorter than the run (%d steps): it ends inside the warm-up, at "
                     "%.2g of --lr %g", warmup_for(opts, total), total, lr_at(total - 1, total, opts) / opts.lr,
                     opts.lr)
-    amp = device.type == "cuda"
+    amp = run.device.type == "cuda"
     bar = progress(total=total, initial=step, desc="training", disable=not (opts.progress and rank == 0) or None)
     t_start, n_seen, last = time.perf_counter(), 0, {}
     _train_mode(model)
-    while step < total:
-        perm = np.random.default_rng(opts.seed * 1000 + epoch).permutation(len(prep))
-        shard = perm[rank::world]
-        first = step - epoch * steps_per_epoch  # resume mid-epoch at the same batch
-        for b in range(max(0, first), steps_per_epoch):
-            if step >= total or (opts.stop_after is not None and step >= opts.stop_after):
-                break
+    while step < end:
+        shard = np.random.default_rng(opts.seed * 1000 + epoch).permutation(len(prep))[rank::world]
+        b = max(0, step - epoch * steps_per_epoch)  # resume mid-epoch at the same batch
+        while b < steps_per_epoch and step < end:
             idx = shard[b * per_rank:(b + 1) * per_rank]
-            if len(idx) == 0:
+            if len(idx) == 0:  # this rank's shard is used up: the epoch ends
+                b = steps_per_epoch
                 break
+            b += 1
             batch = prep.batch(idx)
             if opts.stage == "scorer":  # the sampler's noise differs per step; labels use every GT grasp
                 batch.update(seed=opts.seed * 1_000_003 + step, gt_all=[prep.gt_all[i] for i in idx])
@@ -308,7 +320,7 @@ def train(opts: TrainOptions) -> dict:
                     f.write(json.dumps(rec) + "\n")
                 bar.set_postfix(loss=f"{logs['loss']:.3f}", sps=f"{rate:.0f}")
             if rank == 0 and val_prep is not None and (step % opts.val_every == 0 or step == total):
-                val = _validate(model, ema, names, val_prep, val_reader, score_prepared)
+                val = _validate(model, ema, names, val_prep, data.val_reader, score_prepared)
                 with open(metrics, "a") as f:
                     f.write(json.dumps({"step": step, "val": val}) + "\n")
                 rates = ", ".join(f"{k} " + ("-" if val[k] is None else f"{val[k]:.3f}") for k in ("seen", "unseen"))
@@ -317,66 +329,25 @@ def train(opts: TrainOptions) -> dict:
                 _train_mode(model)
             if rank == 0 and (step % opts.ckpt_every == 0 or step == total):
                 summary.update(step=step, train_s=round(time.perf_counter() - t_start, 1))
-                _save(run, model, ema, opt, step, epoch, opts, summary)
-        else:
+                _save(out, model, ema, opt, step, epoch, opts, summary)
+        if b >= steps_per_epoch:  # every batch of this epoch is done
             epoch += 1
-            continue
-        if step >= total or (opts.stop_after is not None and step >= opts.stop_after):
-            break
-        epoch += 1
     bar.close()
     elapsed = time.perf_counter() - t_start
     summary.update(step=step, train_s=round(elapsed, 1), last_logs=last,
-                   samples_per_s=round(n_seen / max(elapsed, 1e-9), 1), run=str(run))
+                   samples_per_s=round(n_seen / max(elapsed, 1e-9), 1), run=str(out))
     if rank == 0:
-        _save(run, model, ema, opt, step, epoch, opts, summary)
+        _save(out, model, ema, opt, step, epoch, opts, summary)
         if metrics.exists():
             from lgdkit.figures import training_curves
 
-            summary["curves"] = str(training_curves(metrics, run / "curves.png"))
+            summary["curves"] = str(training_curves(metrics, out / "curves.png"))
     if world > 1:
         import torch.distributed as dist
 
         dist.barrier()
         dist.destroy_process_group()
     return summary
-
-
-def grow_layers(model, start) -> tuple[dict, tuple]:
-    """``start``'s weights for ``model`` when ``model`` has more layers (``--init M --set fusion_layers=N`` or
-    ``image_layers=N`` above M's) or more image-feature channels (``--set vision_fine=true``): the added layers
-    start as the identity (pre-LN residual blocks whose output projections are zeroed) and the added channels'
-    input weights at zero, so the grown model computes exactly what ``start`` did and training goes on from
-    there. Added fusion layers go first (the last layer's cross-attention stays the guiding region); added
-    image layers go last. -> (state dict to load, state-dict prefixes of the added layers)."""
-    weights = start.state_dict()
-    head, old = model.core.head, start.cfg
-    if model.cfg.head != "lgd" or old.head != "lgd":
-        return weights, ()
-    k_in = "core.head.img_proj.0.weight"
-    w_old, w_new = weights[k_in], head.img_proj[0].weight
-    if w_old.shape[1] < w_new.shape[1] and w_old.shape[0] == w_new.shape[0]:  # the old channels come first
-        weights[k_in] = torch.cat([w_old, w_old.new_zeros(w_old.shape[0], w_new.shape[1] - w_old.shape[1])], 1)
-    add_f = len(head.fusion) - old.fusion_layers
-    new_img = range(old.image_layers, len(head.img_layers))
-    grown = [f"core.head.fusion.{i}." for i in range(max(add_f, 0))]
-    grown += [f"core.head.img_layers.{i}." for i in new_img]
-    if add_f > 0:  # the init model's fusion layer i becomes layer i + add_f
-        p = "core.head.fusion."
-
-        def shifted(k: str) -> str:
-            i, rest = k[len(p):].split(".", 1)
-            return f"{p}{int(i) + add_f}.{rest}"
-
-        weights = {(shifted(k) if k.startswith(p) else k): v for k, v in weights.items()}
-    outputs = [lin for i in range(max(add_f, 0)) for lin in
-               (head.fusion[i].self_attn.out_proj, head.fusion[i].cross_attn.out_proj, head.fusion[i].ffn[-1])]
-    outputs += [lin for i in new_img for lin in (head.img_layers[i].self_attn.out_proj, head.img_layers[i].linear2)]
-    with torch.no_grad():
-        for lin in outputs:
-            lin.weight.zero_()
-            lin.bias.zero_()
-    return weights, tuple(grown)
 
 
 def _initial_config(opts: TrainOptions):

@@ -6,10 +6,10 @@ import torch
 from blocks_dataset import make_blocks_dataset
 
 from lgdkit.data.formats import open_dataset
+from lgdkit.data.split import Subset
 from lgdkit.model.config import make_config
 from lgdkit.model.lgd import LGD
 from lgdkit.prepare import prepare
-from lgdkit.train import Subset
 
 
 @pytest.fixture(scope="module")

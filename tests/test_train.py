@@ -147,8 +147,8 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
 
 def test_grown_layers_start_as_the_identity():
     from lgdkit.model.config import make_config
+    from lgdkit.model.grow import grow_layers
     from lgdkit.model.lgd import LGD
-    from lgdkit.train import grow_layers
 
     torch.manual_seed(0)
     start = LGD(make_config("tiny", dropout=0.0)).eval()
@@ -176,8 +176,8 @@ def test_added_feature_channels_start_at_zero_weight():
     """--init M --set vision_fine=true: the stride-8 channels join the input projection with zero weights,
     so the grown model fuses exactly as M did."""
     from lgdkit.model.config import make_config
+    from lgdkit.model.grow import grow_layers
     from lgdkit.model.lgd import LGD
-    from lgdkit.train import grow_layers
 
     torch.manual_seed(0)
     kw = dict(vision="efficientnet_lite0", vision_pretrained=False, dropout=0.0)

@@ -9,7 +9,8 @@ __version__ = "0.1.0"
 def load_model(name_or_path: str = "default", device: str = "cpu", text_weights: str | None = None):
     """Load an LGD model: ``"default"`` (the embedded model) or a checkpoint directory.
 
-    Returns an ``lgdkit.model.lgd.LGD`` ready for ``model.predict(image, prompt)``.
+    Returns an ``lgdkit.model.lgd.LGD`` ready for ``model.predict(image, prompt)``; a ``.ts`` path (a
+    TorchScript export) gives an ``lgdkit.export.ExportedPredictor`` with the same ``predict`` contract.
     """
     from lgdkit.model.io import load_model as _load
 

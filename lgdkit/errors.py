@@ -28,7 +28,8 @@ class WeightsNotFoundError(LgdkitError):
 
 
 class NotAvailableError(LgdkitError):
-    """A feature that is not built yet, or not available on this machine; says so plainly."""
+    """A feature that is not available here: on this machine (a driver, a device, an optional package) or
+    in this context (the oracle detector without the simulator's ground truth); says so plainly."""
 
 
 class BackendError(LgdkitError):

@@ -37,7 +37,11 @@ _SETUP = {
 @pytest.mark.parametrize("name", available_robots())
 def test_backend_contract(name, tmp_path):
     make_args, ready = _SETUP.get(name, (lambda tmp: {}, None))
-    robot = create_robot(name, **make_args(tmp_path))
+    check_contract(create_robot(name, **make_args(tmp_path)), ready)
+
+
+def check_contract(robot, ready=None):
+    """The contract of docs/robot.md §1a on a not-yet-connected robot; ``ready(robot)``: set-up once connected."""
     prof = robot.profile
     with pytest.raises(BackendError, match="not connected"):
         robot.arm.joint_state()
@@ -84,6 +88,57 @@ def test_backend_contract(name, tmp_path):
     assert not robot.arm.is_connected and not robot.camera.is_connected
     with pytest.raises(BackendError):
         robot.camera.observe()
+
+
+class _MybotSdk:
+    """A stand-in for the vendor SDK of docs/robot.md's worked example: perfect tracking, an instant gripper and
+    a flat table 0.8 m in front of the camera."""
+
+    def __init__(self, host):
+        self.q, self.dq, self.t = None, None, 0.0
+        self.width, self.target = 0.085, 0.085
+
+    def connect(self):
+        self.q = np.array(load_profile("iiwa_2f85_sim_fixed_camera").arm.home_rad)
+        self.dq = np.zeros(7)
+
+    def close(self):
+        pass
+
+    def joints(self):
+        return self.q, self.dq
+
+    def time(self):
+        return self.t
+
+    def servo_j(self, q, dq):
+        self.q, self.dq, self.t = np.array(q), np.array(dq), self.t + 1 / 240
+
+    def grip(self, width_m, speed_m_s, force_n):
+        self.width = self.target = width_m
+
+    def grip_state(self):
+        return self.width, 0.0, False, self.target
+
+    def frame(self):
+        return np.zeros((48, 64, 3), np.uint8), np.full((48, 64), 0.8, np.float32)
+
+
+def test_the_documented_example_backend_passes_the_contract(monkeypatch):
+    import re
+    import sys
+    import types
+    from pathlib import Path
+
+    from lgdkit.backends import _FACTORIES
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "robot.md").read_text()
+    section = doc[doc.index("## 1a. Adding a backend"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    monkeypatch.setitem(sys.modules, "mybot", types.SimpleNamespace(Client=_MybotSdk))
+    monkeypatch.setitem(_FACTORIES, "mybot", None)  # removed again after the test
+    exec(compile(code, "docs/robot.md", "exec"), {"__name__": "docs_robot_example"})
+    check_contract(create_robot("mybot", profile="iiwa_2f85_sim_fixed_camera"))
 
 
 def test_registry_and_profiles(tmp_path):

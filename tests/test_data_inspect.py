@@ -71,14 +71,6 @@ def test_cli_stats_show_validate(native, tmp_path, capsys):
     assert "no Cornell grasp files" in capsys.readouterr().err
 
 
-def test_cli_generate_says_when_the_generator_is_missing(monkeypatch, tmp_path, capsys):
-    import sys
-
-    monkeypatch.setitem(sys.modules, "lgdkit.data.synthetic", None)  # as if the module did not exist
-    assert main(["data", "generate", str(tmp_path / "g"), "--scenes", "1"]) == 2
-    assert "not built yet" in capsys.readouterr().err
-
-
 def test_cli_generate_passes_distractors_and_refuses_to_mix_settings(tmp_path, capsys):
     import json
 

@@ -6,16 +6,6 @@ import json
 import sys
 
 from lgdkit.device import DEVICE_HELP
-from lgdkit.errors import NotAvailableError
-
-
-def not_available(verb: str, issue: str):
-    """Return a ``run`` for a verb that is not built yet: it says so and exits non-zero."""
-
-    def run(args) -> int:
-        raise NotAvailableError(f"'lgdkit {verb}' is not implemented yet ({issue}).")
-
-    return run
 
 
 def print_json(obj) -> None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from lgdkit.cli._common import add_format_arg, print_json
-from lgdkit.errors import InputError, NotAvailableError
+from lgdkit.errors import InputError
 
 EPILOG = """examples:
   lgdkit data generate data/sim --scenes 200 --workers 2
@@ -98,12 +98,8 @@ def register(sub, verb: str, help_text: str) -> None:
 
 
 def run_generate(args) -> int:
-    try:
-        from lgdkit.data.synthetic import generate_dataset
-    except ModuleNotFoundError as err:
-        if err.name != "lgdkit.data.synthetic":
-            raise
-        raise NotAvailableError("'lgdkit data generate' is not built yet (issue 7).") from None
+    from lgdkit.data.synthetic import generate_dataset
+
     summary = generate_dataset(args.out, args.scenes, seed=args.seed, size=args.size, workers=args.workers,
                                split=args.split, style=args.style, distractors=args.distractors,
                                assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,

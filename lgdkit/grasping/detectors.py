@@ -47,10 +47,13 @@ class OracleDetector:
 
         if self._obs is None or self._truth is None or "seg" not in self._obs.extras:
             raise NotAvailableError("The oracle detector needs the simulator's ground truth (backend 'sim').")
-        seg = self._obs.extras["seg"].astype(np.int64)
+        from lgdkit.data.native import decode_seg
+
+        seg = self._obs.extras["seg"]
+        objects, parts = decode_seg(seg)
         oid, part = self._truth.object_id, self._truth.part_index
-        obj = (seg // 16) == oid + 1
-        part_mask = obj & (seg % 16 == part)
+        obj = objects == oid
+        part_mask = obj & (parts == part)
         if part_mask.sum() < 4:
             part_mask = obj
         if obj.sum() < 4:

@@ -246,8 +246,9 @@ def in_full_view(obs, object_id: int, border_px: int = BORDER_PX) -> bool:
     computed from part of an object lands on its cut edge, and the jaw beyond the border hits what the
     camera cannot see. This keeps the benchmark about grasping, not about the scene sampler's framing.
     """
-    seg = obs.extras["seg"].astype(np.int64)
-    obj = (seg // 16) == object_id + 1
+    from lgdkit.data.native import decode_seg
+
+    obj = decode_seg(obs.extras["seg"])[0] == object_id
     if not obj.any():
         return False
     b = border_px

@@ -675,19 +675,3 @@ class LGD(nn.Module):
         """A prompt's encoding, reusable across frames of a stream (``predict(..., prompt_cache=...)``)."""
         tokens, mask = self.encode_prompts([prompt])
         return tokens, mask
-
-    @torch.no_grad()
-    def predict_batch(self, images: Tensor, prompts: List[str], samples: int, steps: int, seed: int = 0,
-                      ddpm: bool = False, patches: Optional[Tensor] = None) -> Tuple[Tensor, Tensor, Tensor]:
-        """Evaluation path on model-input images uint8 [B, 3, S, S] (already letterboxed) ->
-        grasps [B, K, 6] in model-input pixels (sorted by score), scores [B, K], attention [B, N]."""
-        self.eval()
-        if patches is None:
-            patches = self.image_features(images.to(self.device))
-        tokens, mask = self.encode_prompts(prompts)
-        x0, scores, attn = self.core.sample(patches.float(), tokens, mask, seed, steps, samples, ddpm)
-        g = self.core.codec.decode(x0)
-        order = torch.argsort(scores, dim=1, descending=True)
-        g = torch.gather(g, 1, order.unsqueeze(-1).expand_as(g))
-        s = torch.gather(scores, 1, order)
-        return torch.cat([g, s.unsqueeze(-1)], -1), s, attn

@@ -25,7 +25,6 @@ import json
 import logging
 import os
 import unicodedata
-from collections import OrderedDict
 from pathlib import Path
 from typing import Dict, Final, List, Optional, Tuple
 
@@ -529,15 +528,13 @@ _HF_LAYER_NAMES = (
 class TextEncoder(nn.Module):
     """Tokenizer + BERT: prompts -> token states, padding mask and the pooled sentence vector.
 
-    ``encode(prompts)`` is the training-side entry (Python only): it batches, and while the encoder is
-    frozen it caches each prompt's result (an LRU of ``cache_size`` prompts). ``forward(text)`` is the
-    scriptable single-prompt entry used by exported models.
+    ``forward(text)`` is the scriptable single-prompt entry used by exported models; ``forward_batch(texts)``
+    batches (padded). Caching prompts is the model's business (``LGD``), not the encoder's.
     """
 
     hidden_size: int
-    __jit_ignored_attributes__ = ["_cache", "cache_size"]
 
-    def __init__(self, tokenizer: WordPieceTokenizer, encoder: MiniLMEncoder, cache_size: int = 10_000):
+    def __init__(self, tokenizer: WordPieceTokenizer, encoder: MiniLMEncoder):
         super().__init__()
         if tokenizer.max_len > encoder.max_positions:
             raise InputError(
@@ -546,18 +543,15 @@ class TextEncoder(nn.Module):
         self.tokenizer = tokenizer
         self.encoder = encoder
         self.hidden_size = encoder.hidden_size
-        self.cache_size = cache_size
-        self._cache: OrderedDict[str, Tuple[Tensor, Tensor]] = OrderedDict()
 
     @classmethod
     def from_pretrained(
-        cls, path: Optional[str] = None, max_len: int = 32, freeze: bool = True, cache_size: int = 10_000
+        cls, path: Optional[str] = None, max_len: int = 32, freeze: bool = True
     ) -> "TextEncoder":
         """Tokenizer and encoder from ``find_text_weights(path)`` (the MiniLM package by default)."""
         return cls(
             WordPieceTokenizer.from_pretrained(path, max_len=max_len),
             MiniLMEncoder.from_pretrained(path, freeze=freeze),
-            cache_size=cache_size,
         )
 
     def forward(self, text: str) -> Tuple[Tensor, Tensor, Tensor]:
@@ -577,33 +571,3 @@ class TextEncoder(nn.Module):
         mask = mask.to(device)
         tokens, pooled = self.encoder(ids, mask)
         return tokens, mask, pooled
-
-    @torch.jit.ignore
-    def encode(self, prompts: List[str]) -> Tuple[Tensor, Tensor, Tensor]:
-        """Like ``forward_batch``; cached per unique prompt while the encoder is frozen."""
-        if not self.encoder.frozen or len(prompts) == 0:
-            return self.forward_batch(prompts)
-        missing = list(dict.fromkeys(p for p in prompts if p not in self._cache))
-        if missing:
-            with torch.no_grad():
-                tokens, mask, pooled = self.forward_batch(missing)
-            for i, prompt in enumerate(missing):
-                n = int(mask[i].sum())
-                self._cache[prompt] = (tokens[i, :n].clone(), pooled[i].clone())
-        for prompt in prompts:
-            self._cache.move_to_end(prompt)
-        entries = [self._cache[p] for p in prompts]
-        while len(self._cache) > self.cache_size:
-            self._cache.popitem(last=False)
-        length = max(e[0].shape[0] for e in entries)
-        device = entries[0][0].device
-        tokens = torch.zeros(len(prompts), length, self.hidden_size, device=device)
-        mask = torch.zeros(len(prompts), length, dtype=torch.bool, device=device)
-        for i, (states, _) in enumerate(entries):
-            tokens[i, : states.shape[0]] = states
-            mask[i, : states.shape[0]] = True
-        return tokens, mask, torch.stack([e[1] for e in entries])
-
-    @torch.jit.ignore
-    def clear_cache(self) -> None:
-        self._cache.clear()

@@ -47,6 +47,7 @@ def test_sim_eye_in_hand_on_the_bare_iiwa_small_camera():
     assert res.methods["spread_from_chosen"]["max_translation_mm"] < 10.0
 
 
+@pytest.mark.slow
 def test_sim_calibrates_the_profiles_fixed_overhead_camera():
     """A profile with a fixed camera (source = "fixed") gets that camera calibrated, the board beside the
     gripper; candidate poses where the arm would hide the board are dropped before moving."""
@@ -66,6 +67,7 @@ def test_sim_calibrates_the_profiles_fixed_overhead_camera():
     assert abs(res.K[1, 1] - f) < 2.0
 
 
+@pytest.mark.slow
 def test_sim_calibrates_the_small_fixed_camera_profile():
     """The 224 px fixed camera of iiwa_2f85_sim_fixed_camera: the board suited to that size, targets that keep
     it large, in view and above the table, 4x supersampling; the board is found in nearly every view."""

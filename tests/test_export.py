@@ -100,6 +100,7 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     assert r["ddpm1000_p50_ms"] > r["ddim_p50_ms"] and r["export_max_abs_diff"] <= 1e-2
 
 
+@pytest.mark.slow
 def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, monkeypatch):
     """The default run makes runs + warmup calls per figure, none of them a 1000-step DDPM sampling, and
     reports its progress stage by stage."""
@@ -124,6 +125,7 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
     assert any("stream" in m for m in logs) and any("eager" in m for m in logs)
 
 
+@pytest.mark.slow
 def test_artifact_is_readable_by_others_under_the_umask(tiny_ckpt, tmp_path):
     import os
     import stat

@@ -120,8 +120,10 @@ def test_recorded_frames_play_back_to_the_same_grasp(tmp_path, stub_model):
     rec = tmp_path / "rec"
     live = run_trials("grasp the red box", backend="fake", detector="model", frames=2, record_frames=str(rec))
     played = run_trials("grasp the red box", backend="replay", replay=str(rec), detector="model", frames=2)
-    assert live[0].grasp == played[0].grasp and live[0].reason == played[0].reason
+    assert live[0].grasp == played[0].grasp and live[0].failure is played[0].failure is None
     assert played[0].T_base_camera_source == "recording rec"
+    # The replayed gripper closes on nothing real: no verdict, and it says why.
+    assert played[0].success is None and "stand-in" in played[0].reason
     lines = (rec / "frames.jsonl").read_text().splitlines()
     assert len(lines) == 2 and set(json.loads(lines[0])) == {"rgb", "depth", "K", "T_base_camera", "timestamp_s"}
 

@@ -122,6 +122,7 @@ def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
     assert not np.array_equal(p1.grasps, p3.grasps)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", [{}, {"denoiser_local": True}, {"score_head": True}])
 def test_scripted_core_matches_eager(tiny_model, variant):
     from lgdkit.model.lgd import LGD

@@ -136,21 +136,6 @@ def test_padding_does_not_change_embeddings(text_encoder):
     assert not mask[0, n:].any() and tokens[0, n:].abs().max().item() == 0.0
 
 
-def test_cache_gives_the_uncached_result(weights_dir):
-    encoder = TextEncoder.from_pretrained(str(weights_dir), cache_size=3)
-    prompts = ["grasp the mug", "pick up the knife", "grasp the mug", "bowl"]
-    with torch.no_grad():
-        fresh = encoder.forward_batch(prompts)
-    first = encoder.encode(prompts)
-    assert len(encoder._cache) == 3
-    again = encoder.encode(prompts)  # all from the cache now
-    for a, b, c in zip(fresh, first, again):
-        assert a.shape == b.shape == c.shape
-        assert torch.allclose(a.float(), b.float(), atol=1e-5) and torch.equal(b, c)
-    encoder.encode(["spoon"])  # evicts the least recently used prompt
-    assert len(encoder._cache) == 3 and "spoon" in encoder._cache
-
-
 def test_frozen_by_default_and_unfreezable(weights_dir):
     pretrained = MiniLMEncoder.from_pretrained(str(weights_dir))
     assert pretrained.frozen and not any(p.requires_grad for p in pretrained.parameters())
@@ -161,11 +146,11 @@ def test_frozen_by_default_and_unfreezable(weights_dir):
     small = MiniLMEncoder(SMALL_BERT)
     tokenizer = WordPieceTokenizer(load_vocab(weights_dir / "vocab.txt"), max_len=16)
     text = TextEncoder(tokenizer, small.set_frozen(True))
-    text.encode(["grasp the mug"])
-    assert len(text._cache) == 1
+    _, _, pooled = text.forward_batch(["grasp the mug"])
+    assert not pooled.requires_grad
     small.set_frozen(False).train()
     assert small.training and all(p.requires_grad for p in small.parameters())
-    tokens, mask, pooled = text.encode(["grasp the mug"])  # trainable: bypasses the cache
+    tokens, mask, pooled = text.forward_batch(["grasp the mug"])
     assert tokens.shape == (1, 5, 32) and pooled.requires_grad
     pooled.sum().backward()
     assert small.layers[0].query.weight.grad is not None

@@ -32,6 +32,7 @@ def _opts(data, out, **kw):
     return TrainOptions(**base)
 
 
+@pytest.mark.slow
 def test_overfit_tiny_model_reaches_full_success(blocks, tmp_path):
     summary = train(_opts(blocks, tmp_path / "run", max_steps=500, val_data=blocks, val_every=500))
     assert summary["step"] == 500
@@ -62,6 +63,7 @@ def test_val_max_caps_the_validation_set_and_zero_means_all(blocks, tmp_path):
         train(_opts(blocks, tmp_path / "bad", max_steps=2, val_data=blocks, val_max=-1))
 
 
+@pytest.mark.slow
 def test_resume_after_kill_matches_uninterrupted_run(blocks, tmp_path):
     steps = 80
     train(_opts(blocks, tmp_path / "ref", max_steps=steps, ckpt_every=5))

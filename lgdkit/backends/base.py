@@ -359,6 +359,9 @@ class Robot(_ConnectedWhileIn):
     """
 
     ground_truth = False
+    senses_grasp = True
+    """Whether the gripper's readings tell what it closed on (False where the fingers close on nothing real,
+    as on the ``replay`` backend: the frames are recorded, the gripper is a stand-in)."""
 
     def __init__(self, profile: RobotProfile, arm: ArmBackend, gripper: GripperBackend, camera: CameraBackend):
         self.profile, self.arm, self.gripper, self.camera = profile, arm, gripper, camera

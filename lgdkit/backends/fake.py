@@ -130,16 +130,17 @@ class FakeRobot(Robot):
 
 @register_robot("fake")
 def make_fake_robot(profile: RobotProfile, gripper: str | None = None, gui: bool = False, camera=None,
-                    **kwargs) -> Robot:
-    """The fake arm and gripper with ``camera`` (default: ``FakeCamera``); ``gui`` is ignored (nothing to show)."""
+                    box: FakeBox | None = FakeBox(), **kwargs) -> Robot:
+    """The fake arm and gripper with ``camera`` (default: ``FakeCamera`` of ``box``); the gripper closes on
+    ``box`` (None: on nothing); ``gui`` is ignored (nothing to show)."""
     arm = FakeArm(profile)
-    box = FakeBox()
     if gripper in (None, "fake", "sim"):
-        grip = FakeGripper(profile, between_jaws=lambda: box.width_between_jaws(arm.tcp_pose()))
+        jaws = (lambda: box.width_between_jaws(arm.tcp_pose())) if box is not None else None
+        grip = FakeGripper(profile, between_jaws=jaws)
     elif gripper == "can":
         from lgdkit.backends.can_gripper import CanGripper
 
         grip = CanGripper(profile, **kwargs)
     else:
         raise InputError(f"Unknown gripper '{gripper}' (fake, can).")
-    return FakeRobot(profile, arm, grip, camera if camera is not None else FakeCamera(profile, box=box))
+    return FakeRobot(profile, arm, grip, camera if camera is not None else FakeCamera(profile, box=box or FakeBox()))

@@ -27,6 +27,7 @@ import numpy as np
 from lgdkit.backends import register_robot
 from lgdkit.backends.base import CameraBackend, Observation, Robot
 from lgdkit.backends.config import RobotProfile
+from lgdkit.backends.fake import FakeRobot
 from lgdkit.errors import BackendError, InputError
 
 INDEX = "frames.jsonl"
@@ -119,12 +120,21 @@ class ReplayCamera(CameraBackend):
         return load_frame(self.recording, entry)
 
 
+class ReplayRobot(FakeRobot):
+    senses_grasp = False
+
+
 @register_robot("replay")
 def make_replay_robot(profile: RobotProfile, gripper: str | None = None, recording=None, loop: bool = False,
                       **kwargs) -> Robot:
-    """The fake arm and gripper, the camera played back from ``recording`` (a folder, the layout above)."""
+    """The fake arm and gripper, the camera played back from ``recording`` (a folder, the layout above).
+
+    The gripper closes on nothing (``senses_grasp`` False): what it would have held is not in the recording.
+    """
     from lgdkit.backends.fake import make_fake_robot
 
     if recording is None:
         raise InputError("The replay backend needs a frame recording (--replay DIR, written by --record-frames).")
-    return make_fake_robot(profile, gripper=gripper, camera=ReplayCamera(profile, recording, loop=loop), **kwargs)
+    robot = make_fake_robot(profile, gripper=gripper, camera=ReplayCamera(profile, recording, loop=loop), box=None,
+                            **kwargs)
+    return ReplayRobot(robot.profile, robot.arm, robot.gripper, robot.camera)

@@ -365,7 +365,10 @@ def run_pick_trial(robot, detector, trial: int, seed: int, prompt: str, calib=No
     picked = pick(robot, detector, prompt, calib, frames=frames)
     success, reason = picked.gripper_verdict()
     failure = picked.failure
-    if failure is None and success is False:
+    if failure is None and not robot.senses_grasp:
+        success, reason = None, ("the grasp was planned and executed on recorded frames; the gripper is a "
+                                 "stand-in, so nothing tells what it would have held")
+    elif failure is None and success is False:
         failure = "missed" if not picked.closed.holding else "dropped"
     result = TrialResult(trial, seed, None, prompt, None, success, None, failure,
                          T_base_camera_source=picked.T_base_camera_source, timings=dict(picked.timings),

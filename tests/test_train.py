@@ -32,6 +32,7 @@ def _opts(data, out, **kw):
     return TrainOptions(**base)
 
 
+@pytest.mark.slow
 def test_overfit_tiny_model_reaches_full_success(blocks, tmp_path):
     summary = train(_opts(blocks, tmp_path / "run", max_steps=500, val_data=blocks, val_every=500))
     assert summary["step"] == 500
@@ -62,6 +63,7 @@ def test_val_max_caps_the_validation_set_and_zero_means_all(blocks, tmp_path):
         train(_opts(blocks, tmp_path / "bad", max_steps=2, val_data=blocks, val_max=-1))
 
 
+@pytest.mark.slow
 def test_resume_after_kill_matches_uninterrupted_run(blocks, tmp_path):
     steps = 80
     train(_opts(blocks, tmp_path / "ref", max_steps=steps, ckpt_every=5))
@@ -147,8 +149,8 @@ def test_scorer_stage_trains_only_the_learned_ranking(blocks, tmp_path):
 
 def test_grown_layers_start_as_the_identity():
     from lgdkit.model.config import make_config
+    from lgdkit.model.grow import grow_layers
     from lgdkit.model.lgd import LGD
-    from lgdkit.train import grow_layers
 
     torch.manual_seed(0)
     start = LGD(make_config("tiny", dropout=0.0)).eval()
@@ -176,8 +178,8 @@ def test_added_feature_channels_start_at_zero_weight():
     """--init M --set vision_fine=true: the stride-8 channels join the input projection with zero weights,
     so the grown model fuses exactly as M did."""
     from lgdkit.model.config import make_config
+    from lgdkit.model.grow import grow_layers
     from lgdkit.model.lgd import LGD
-    from lgdkit.train import grow_layers
 
     torch.manual_seed(0)
     kw = dict(vision="efficientnet_lite0", vision_pretrained=False, dropout=0.0)

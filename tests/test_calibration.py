@@ -350,6 +350,13 @@ def test_result_file_round_trip_names_frames(saved):
     (lambda d: d["T_flange_camera"][0].__setitem__(0, 2.0), "not a rigid transform"),
     (lambda d: d.update(T_base_camera=np.eye(4).tolist()), "inconsistent"),
     (lambda d: d["T_flange_camera"][0].__setitem__(3, float("nan")), "finite 4x4"),
+    # intrinsics no camera has (issue 16): a principal point far outside, a vanishing focal length, huge distortion
+    (lambda d: d["K"][0].__setitem__(2, -5000.0), "principal point cx = -5000"),
+    (lambda d: d["K"][1].__setitem__(2, 1e5), "principal point cy"),
+    (lambda d: d["K"][0].__setitem__(0, 1e-9), "fx = 1e-09 px is no camera's focal length"),
+    (lambda d: d["K"][1].__setitem__(1, 1e9), "fy = 1e\\+09 px"),
+    (lambda d: d["K"][0].__setitem__(1, 500.0), "skew"),
+    (lambda d: d.update(dist=[1e6, 0, 0, 0, 0]), "distortion coefficients"),
 ])
 def test_malformed_calibration_files_are_refused(saved, tmp_path, edit, message):
     d = json.loads(saved[0].read_text())
@@ -451,3 +458,16 @@ def test_board_without_paper_has_dpi_and_says_it_is_too_large_for_a_home_printer
     assert _png_dpi(out) == pytest.approx(50.8, abs=0.01)
     assert main(["calibrate", "board", "--out", str(out), "--paper", "a4", "--square-mm", "45"]) == 2
     assert "at most 38 mm" in capsys.readouterr().err
+
+
+def test_intrinsics_files_with_impossible_cameras_are_refused(tmp_path):
+    from lgdkit.calibration.result import load_intrinsics, save_intrinsics
+
+    K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    good = save_intrinsics(tmp_path / "good.json", K, np.zeros(5), (640, 480))
+    assert np.allclose(load_intrinsics(good)[0], K)
+    for bad_K, dist, message in ((np.array([[600.0, 0, -5000], [0, 600, 240], [0, 0, 1]]), np.zeros(5), "cx"),
+                                 (np.array([[1e-9, 0, 320], [0, 600, 240], [0, 0, 1]]), np.zeros(5), "fx"),
+                                 (K, np.array([1e6, 0, 0, 0, 0]), "distortion")):
+        with pytest.raises(CalibrationError, match=message):
+            save_intrinsics(tmp_path / "bad.json", bad_K, dist, (640, 480))

@@ -122,6 +122,33 @@ def _matrix(d: dict, key: str, shape: tuple, where: str) -> np.ndarray:
     return a
 
 
+# A camera's focal length lies between these multiples of its image's larger side (a ~170-degree lens to a
+# ~1-degree telephoto); distortion coefficients beyond MAX_DISTORTION describe no lens OpenCV can undistort.
+FOCAL_RANGE = (0.05, 50.0)
+MAX_DISTORTION = 50.0
+
+
+def check_intrinsics(K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int], where: str) -> None:
+    """Refuse intrinsics no camera has: fx, fy in ``FOCAL_RANGE`` x the larger image side, the principal point
+    inside the image, zero skew row entries, finite distortion within ``MAX_DISTORTION``."""
+    w, h = image_size
+    lo, hi = FOCAL_RANGE[0] * max(w, h), FOCAL_RANGE[1] * max(w, h)
+    if not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0 or K[2, 0] != 0:
+        raise CalibrationError(f"{where}: K is not a camera matrix (last row 0 0 1, K[1][0] = 0).")
+    for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
+        if not lo <= f <= hi:
+            raise CalibrationError(f"{where}: {name} = {f:g} px is no camera's focal length for {w}x{h} images "
+                                   f"(expected {lo:g} to {hi:g}).")
+    for name, c, n in (("cx", K[0, 2], w), ("cy", K[1, 2], h)):
+        if not 0.0 <= c <= n:
+            raise CalibrationError(f"{where}: the principal point {name} = {c:g} px lies outside the {w}x{h} image.")
+    if abs(K[0, 1]) > 0.1 * K[0, 0]:
+        raise CalibrationError(f"{where}: the skew K[0][1] = {K[0, 1]:g} is not a camera's.")
+    if not np.all(np.abs(dist) <= MAX_DISTORTION):
+        raise CalibrationError(f"{where}: distortion coefficients {np.asarray(dist).tolist()} are beyond "
+                               f"+-{MAX_DISTORTION:g}: no lens has them.")
+
+
 def calibration_from_dict(d, where: str = "The calibration file") -> CalibrationResult:
     """Validate a parsed calibration file; raises :class:`CalibrationError` naming the first problem."""
     if not isinstance(d, dict) or d.get("kind") != CALIBRATION_KIND:
@@ -143,9 +170,8 @@ def calibration_from_dict(d, where: str = "The calibration file") -> Calibration
     if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
         raise CalibrationError(f"{where}: image_size must be [width, height] in pixels, got {size!r}.")
     K = _matrix(d, "K", (3, 3), where)
-    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0 or K[2, 0] != 0:
-        raise CalibrationError(f"{where}: K is not a camera matrix (positive fx, fy and last row 0 0 1).")
     dist = _matrix(d, "dist", (5,), where)
+    check_intrinsics(K, dist, (size[0], size[1]), where)
     T = _matrix(d, name, (4, 4), where)
     T_board = _matrix(d, board_name, (4, 4), where)
     for key, M in ((name, T), (board_name, T_board)):
@@ -219,9 +245,8 @@ def load_intrinsics(path: str | Path, expect_size: tuple[int, int] | None = None
         if not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
             raise CalibrationError(f"{where}: image_size must be [width, height] in pixels.")
         K, dist = _matrix(d, "K", (3, 3), where), _matrix(d, "dist", (5,), where)
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
-            raise CalibrationError(f"{where}: K is not a camera matrix.")
         size = (size[0], size[1])
+        check_intrinsics(K, dist, size, where)
     else:
         raise CalibrationError(f"{where} is neither an lgdkit intrinsics file nor a calibration file.")
     if expect_size is not None and tuple(size) != tuple(expect_size):

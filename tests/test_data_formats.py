@@ -283,3 +283,29 @@ def test_cornell_drops_degenerate_rectangles(tmp_path):
     (folder / "pcd0100cpos.txt").write_text("\n".join(lines) + "\n")
     s = open_dataset(tmp_path / "cornell")[0]
     np.testing.assert_allclose(s.grasps, g, atol=2e-3)
+
+
+def test_jacquard_mask_and_calibration_images_go_through_the_pixel_cap(tmp_path):
+    """Masks and calibration images are read like every image: header first, one line over the cap (issue 16)."""
+    import struct
+    import zlib
+
+    from lgdkit.calibration import calibrate_camera
+    from lgdkit.errors import InputError
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    huge = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 50000, 50000, 8, 0, 0, 0, 0)) + \
+        chunk(b"IDAT", b"") + chunk(b"IEND", b"")
+    folder = tmp_path / "jacquard" / "obj"
+    write_image(folder / "0_obj_RGB.png", 64, 64)
+    (folder / "0_obj_grasps.txt").write_text("32;32;0;20;8\n")
+    (folder / "0_obj_mask.png").write_bytes(huge)
+    ds = open_dataset(tmp_path / "jacquard")
+    with pytest.raises(InputError, match="50000x50000"):
+        ds.target_mask(ds[0])
+    (tmp_path / "views").mkdir()
+    (tmp_path / "views" / "view0.png").write_bytes(huge)
+    with pytest.raises(InputError, match="50000x50000"):
+        calibrate_camera(tmp_path / "views")

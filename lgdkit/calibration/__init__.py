@@ -189,9 +189,9 @@ def calibrate_camera(images: str | Path, out: str | Path | None = None, board: s
     detector = BoardDetector(spec)
     obj, img, names, skipped, sizes = [], [], [], [], set()
     for f in files:
-        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        if gray is None:
-            raise InputError(f"Cannot read image '{f}'.")
+        from lgdkit.imageio import read_image
+
+        gray = cv2.cvtColor(read_image(f), cv2.COLOR_RGB2GRAY)  # one line for an unreadable or oversized file
         sizes.add((gray.shape[1], gray.shape[0]))
         det = detector.detect(gray)
         reason = detector.usable(det)

@@ -183,10 +183,13 @@ def read_pose_csv(poses_csv: str | Path, images_dir: str | Path) -> list[View]:
         for line, row in enumerate(reader, start=2):
             T = _row_pose(row, poses_csv, line)
             image_path = images_dir / row["image"]
-            bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise InputError(f"Pose file '{poses_csv}' line {line}: cannot read image '{image_path}'.")
-            views.append(View(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), T, row["image"]))
+            from lgdkit.imageio import read_image
+
+            try:
+                rgb = read_image(image_path)  # regular files under the pixel cap only
+            except InputError as err:
+                raise InputError(f"Pose file '{poses_csv}' line {line}: {err}") from None
+            views.append(View(rgb, T, row["image"]))
     if not views:
         raise InputError(f"Pose file '{poses_csv}' has no poses.")
     return views

@@ -64,7 +64,11 @@ class JacquardDataset(GraspFileReader):
         path = sample.extra.get("mask")
         if path is None:
             return None
-        m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        from lgdkit.imageio import decode_unchanged
+
+        m = decode_unchanged(path, "mask")  # behind the pixel cap, regular files only
         if m is None:
             raise DataFormatError(f"{path} is not a readable mask image.")
+        if m.ndim == 3:
+            m = cv2.cvtColor(m[:, :, :3], cv2.COLOR_BGR2GRAY)
         return m > 127

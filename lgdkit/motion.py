@@ -15,16 +15,14 @@ Shapes and units: joint vectors are ``float64 [dof]`` in radians; a trajectory h
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import logging
 import os
-import sys
 import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
+from lgdkit.bullet import quiet_fds
 from lgdkit.errors import BackendError, UnreachableError
 from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
@@ -223,30 +221,6 @@ def resolve_urdf(path: str) -> str:
     return out
 
 
-@contextlib.contextmanager
-def quiet_native_stdout():
-    """Silence C-level stdout (pybullet prints "argv[0]=" and loader chatter there, which would break the
-    CLI's JSON-lines output). A no-op where file descriptor 1 cannot be redirected."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, ValueError, OSError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
-            try:
-                yield
-            finally:
-                with contextlib.suppress(Exception):
-                    ctypes.CDLL(None).fflush(None)  # flush C buffers while they still point at /dev/null
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
-
-
 class Kinematics:
     """Forward and inverse kinematics of a robot URDF in the robot's base frame.
 
@@ -262,7 +236,7 @@ class Kinematics:
         p = import_pybullet()
         resolved = resolve_urdf(urdf_path)
         try:
-            with quiet_native_stdout():
+            with quiet_fds(stderr=False):
                 self.client = new_client()
                 self.body = self.client.loadURDF(resolved, useFixedBase=True,
                                                  flags=p.URDF_USE_INERTIA_FROM_FILE)

@@ -35,8 +35,9 @@ from lgdkit.backends.base import (
 )
 from lgdkit.backends.can_gripper import CanGripper, SimulatedCanGripper
 from lgdkit.backends.config import RobotProfile
+from lgdkit.bullet import quiet_fds
 from lgdkit.errors import BackendError, GripperTimeoutError, InputError
-from lgdkit.motion import quiet_native_stdout, resolve_urdf
+from lgdkit.motion import resolve_urdf
 from lgdkit.se3 import R_to_quat_xyzw, pose_matrix
 
 log = logging.getLogger(__name__)
@@ -89,7 +90,7 @@ class SimWorld:
             if self.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
                 raise BackendError("--gui needs a display (DISPLAY is not set); run without --gui.")
 
-            with quiet_native_stdout():
+            with quiet_fds(stderr=False):
                 self.client = new_client(gui=self.gui)
                 self.reset()
         self._users += 1
@@ -197,7 +198,7 @@ class SimWorld:
         """Reset the world, build ``spec`` (a ``lgdkit.scene`` SceneSpec) with the robot at home, let it settle."""
         from lgdkit.scene.builder import build_scene, settle
 
-        with quiet_native_stdout():
+        with quiet_fds(stderr=False):
             self.reset()
             self.built = build_scene(self.client, spec)
         self.camera = camera

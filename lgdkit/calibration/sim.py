@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from lgdkit.bullet import quiet_fds
 from lgdkit.calibration.board import BoardSpec, board_corners_m, make_board_image
 from lgdkit.calibration.detect import project_points
 from lgdkit.calibration.handeye import check_mode
@@ -28,7 +29,6 @@ from lgdkit.calibration.pipeline import calibrate_views, collect_views
 from lgdkit.calibration.result import CalibrationResult
 from lgdkit.calibration.se3 import inv_T, make_T, transform_error
 from lgdkit.errors import InputError, SafetyError, UnreachableError
-from lgdkit.motion import quiet_native_stdout
 from lgdkit.se3 import R_to_quat_xyzw, quat_xyzw_to_R
 
 if TYPE_CHECKING:
@@ -206,7 +206,7 @@ class SimCalibrationScene:
         from lgdkit.backends import create_robot
 
         self._robot = create_robot("sim", profile)
-        with quiet_native_stdout():
+        with quiet_fds(stderr=False):
             self._robot.connect()
         self.arm = self._robot.arm
         self.client = self._robot.world.client
@@ -221,7 +221,7 @@ class SimCalibrationScene:
         from lgdkit.bullet import new_client
 
         p = self._p
-        with quiet_native_stdout():
+        with quiet_fds(stderr=False):
             self.client = new_client()
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())

@@ -68,4 +68,6 @@ $L train --data data/rw_train --init runs/rw --stage scorer --set samples=32 --o
     --max-steps 800 --lr 1e-3 --warmup-steps 50 --val-data data/rw_val --val-every 200 --ckpt-every 200 --threads 2 \
     $([ -f runs/rw_scorer/checkpoint/config.json ] && echo --resume)
 for d in rw_val rw_test test; do $L eval --model runs/rw_scorer --data data/$d --json | tee runs/rw_eval_$d.json; done
-.venv/bin/python -m lgdkit.model.io runs/rw_scorer lgdkit/assets/default 32   # fp16, default K = 32
+# 12. its score calibrated on the validation seeds (rankings unchanged): --conf reads as P(success)
+$L eval --model runs/rw_scorer --data data/rw_val --calibrate runs/rw_calibrated --json
+.venv/bin/python -m lgdkit.model.io runs/rw_calibrated lgdkit/assets/default 32   # fp16, default K = 32

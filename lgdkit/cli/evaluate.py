@@ -31,6 +31,10 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="also write pictures here: failures.png (why top-1 grasps failed) and samples.png (the "
                         "most confident successes and failures with their grasps)")
+    p.add_argument("--calibrate", default=None, metavar="OUT",
+                   help="instead of evaluating: fit the learned ranking's top-1 score to its outcomes on --data "
+                        "(Platt scaling, rankings unchanged) and write the calibrated model to OUT, so --conf "
+                        "reads as P(success); use a held-out set, and check it on another")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -41,6 +45,20 @@ def _fmt(x) -> str:
 
 def run(args) -> int:
     from lgdkit.evaluate import evaluate
+
+    if args.calibrate:
+        from lgdkit.model.calibrate import calibrate
+
+        res = calibrate(args.model, args.data, args.calibrate, format=args.format, steps=args.steps,
+                        samples=args.samples, seed=args.seed, show_progress=not args.quiet)
+        if args.json:
+            print_json(res)
+        else:
+            print(f"score calibrated on {res['n']} samples of {args.data}: P = sigmoid({res['a']} logit + {res['c']}); "
+                  f"mean score {res['mean_score_before']:.3f} -> {res['mean_score_after']:.3f} against success "
+                  f"{res['success']:.3f}, calibration error {res['ece_before']:.3f} -> {res['ece_after']:.3f}")
+            print(f"next: lgdkit eval --model {res['out']} --data OTHER_SET (check it where it was not fitted)")
+        return 0
 
     res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
                    seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,

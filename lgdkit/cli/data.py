@@ -16,6 +16,9 @@ EPILOG = """examples:
   lgdkit data stats ~/datasets/cornell --format cornell
   lgdkit data assets build assets --sweethome3d SH3D_DIR --ycb YCB_DIR   (scripts/get_assets.sh fetches both)
   lgdkit data generate data/real --scenes 200 --assets assets
+  lgdkit data generate data/s1 --scenes 1000 --shard 1/4     (on 4 machines: K = 0..3; docs/scaling.md)
+  lgdkit data merge data/sim data/s0 data/s1 data/s2 data/s3
+  RAY_ADDRESS=ray://head:10001 lgdkit data generate data/sim --scenes 100000 --engine ray
 """
 
 
@@ -49,7 +52,21 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="largest camera tilt from straight down, degrees (default 25; at most 60)")
     g.add_argument("--camera-dist", type=float, nargs=2, default=None, metavar=("NEAR", "FAR"),
                    help="range of the camera's distance to the table, metres (default 0.38 0.58)")
+    g.add_argument("--shard", default=None, metavar="K/N",
+                   help="generate shard K of N only: the scene indices i with i %% N == K (merge the N folders "
+                        "with 'lgdkit data merge')")
+    g.add_argument("--engine", default="local", choices=["local", "ray"],
+                   help="local: --workers processes here (default); ray: Ray tasks on the cluster at RAY_ADDRESS, "
+                        "or a local Ray of --workers CPUs (pip install 'lgdkit[ray]')")
     g.set_defaults(func=run_generate)
+
+    m = actions.add_parser("merge", help="merge the shard folders of one generation into one dataset",
+                           description="Check that the folders are the N shards of one generation (same "
+                                       "settings, every shard once, no scene twice, no scene missing) and "
+                                       "write their union as a new dataset (atomically).")
+    m.add_argument("out", metavar="OUT", help="merged dataset directory to write (must not exist or be empty)")
+    m.add_argument("shards", metavar="SHARD_DIR", nargs="+", help="the shard folders (all N of them)")
+    m.set_defaults(func=run_merge)
 
     a = actions.add_parser("assets", help="build or check a mesh asset library (real objects for the scenes)",
                            description="Mesh assets of real objects, imported from local copies of public "
@@ -103,10 +120,18 @@ def run_generate(args) -> int:
     summary = generate_dataset(args.out, args.scenes, seed=args.seed, size=args.size, workers=args.workers,
                                split=args.split, style=args.style, distractors=args.distractors,
                                assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,
-                               camera_dist_m=args.camera_dist)
+                               camera_dist_m=args.camera_dist, shard=args.shard, engine=args.engine)
     print_json(summary)
     # stdout is the JSON summary only; the hint is for the person at the terminal
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png", file=sys.stderr)
+    return 0
+
+
+def run_merge(args) -> int:
+    from lgdkit.data.shards import merge_shards
+
+    print_json(merge_shards(args.out, args.shards))
+    print(f"next: lgdkit data validate {args.out}", file=sys.stderr)
     return 0
 
 

@@ -270,13 +270,17 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                      split: str = "all", style: str = "randomized", progress: bool = True,
                      config: SynthConfig | None = None, distractors: str | None = None,
                      assets: str | None = None, asset_prob: float | None = None,
-                     max_tilt_deg: float | None = None, camera_dist_m: tuple | None = None) -> dict:
+                     max_tilt_deg: float | None = None, camera_dist_m: tuple | None = None,
+                     shard: tuple | str | None = None, engine: str = "local") -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
     settings skips committed scenes (and a larger ``scenes`` extends the dataset). ``config`` overrides
     the defaults of ``SynthConfig`` (its size/style/split, and distractors, assets and asset_prob if given,
-    are replaced by the arguments). Returns a summary:
+    are replaced by the arguments). ``shard`` (K, N) or "K/N": only the scene indices ``i`` with
+    ``i % N == K`` (``lgdkit.shard``); the N shards' folders merge (``lgdkit.data.shards``) into the unsharded
+    dataset, scene ids stay global. ``engine``: "local" (``workers`` processes here) or "ray" (Ray tasks on
+    the cluster at RAY_ADDRESS, or a local Ray of ``workers`` CPUs; ``lgdkit.data.engines``). Returns a summary:
     scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
     """
     from lgdkit.data.native import NativeWriter
@@ -321,12 +325,21 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
         raise InputError(f"category_split must map 'base' and 'new' to known categories (unknown: {unknown}).")
     if split != "all" and not cfg.category_split[split]:
         raise InputError(f"The '{split}' category split is empty: no object could be a target.")
-    info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes}
+    from lgdkit.data.engines import ENGINES
+    from lgdkit.data.shards import check_shard_resume
+    from lgdkit.shard import parse_shard, scene_in_shard
+
+    if engine not in ENGINES:
+        raise InputError(f"Unknown engine {engine!r}; use one of {', '.join(ENGINES)}.")
+    shard = parse_shard(shard) if shard is not None else None
+    info = {**_info(seed, cfg), "workers": workers, "scenes_requested": scenes,
+            **({"shard": {"index": shard[0], "count": shard[1]}} if shard else {})}
+    check_shard_resume(out_dir, shard)
     t0 = time.perf_counter()
     n_new_scenes = n_new_samples = n_new_grasps = 0
     with NativeWriter(out_dir, info, resume=True, upgrade_info=_fill_new_settings) as writer:
         done = writer.done_scene_ids()
-        todo = [i for i in range(scenes) if f"{i:07d}" not in done]
+        todo = [i for i in range(scenes) if f"{i:07d}" not in done and scene_in_shard(i, shard)]
         bar = progress_bar(total=len(todo), desc="scenes", **({} if progress else {"disable": True}))
 
         def write(res):
@@ -337,7 +350,12 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
             n_new_grasps += sum(len(s["grasps"]) for s in res["samples"])
             bar.update(1)
 
-        if workers == 1 or len(todo) <= 1:
+        if engine == "ray":
+            from lgdkit.data.engines import ray_scenes
+
+            for res in ray_scenes(seed, todo, cfg, workers):
+                write(res)
+        elif workers == 1 or len(todo) <= 1:
             client = _make_client()
             try:
                 for i in todo:
@@ -358,7 +376,7 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
         "samples_per_split": counts["samples_per_split"],
         "grasps_per_sample": round(n_new_grasps / max(n_new_samples, 1), 2),
         "elapsed_s": round(elapsed, 2), "scenes_per_s": round(n_new_scenes / elapsed, 2) if elapsed > 0 else None,
-        "workers": workers,
+        "workers": workers, "engine": engine, **({"shard": f"{shard[0]}/{shard[1]}"} if shard else {}),
     }
     log.info("generated %d scenes (%d samples) in %.1f s", n_new_scenes, n_new_samples, elapsed)
     return summary

@@ -8,6 +8,7 @@ dataset a sample came from, ``Sample.source``). ``evaluate`` is ``lgdkit eval``.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 
 from lgdkit.data.native import decode_seg, read_seg
+from lgdkit.errors import InputError
 from lgdkit.geometry import IOU_THRESHOLD, grasp_success, max_iou, success_any
 
 log = logging.getLogger(__name__)
@@ -36,13 +38,18 @@ def _rate(x: list) -> float | None:
 
 
 def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, seed: int = 0,
-                     batch_size: int = 64) -> tuple[np.ndarray, np.ndarray]:
+                     batch_size: int = 64, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Top-1 grasps [N, 6] (model-input pixels, score last) and all K samples [N, K, 5], for every prepared
-    sample."""
+    sample. ``index`` [N]: the samples' places in the whole dataset (default 0..N-1; a shard's are whole
+    batches of it, ``lgdkit.shard``): a batch is the samples of one ``index // batch_size``, its noise seeded
+    by ``seed`` + the batch's first place, so a shard computes exactly the batches one run does."""
     out = np.zeros((len(prep), 6), dtype=np.float32)
     every = np.zeros((len(prep), samples, 5), dtype=np.float32)
-    for start in range(0, len(prep), batch_size):
-        idx = np.arange(start, min(len(prep), start + batch_size))
+    index = np.arange(len(prep)) if index is None else np.asarray(index, dtype=np.int64)
+    batch_of = index // batch_size
+    for b_id in dict.fromkeys(batch_of.tolist()):
+        idx = np.flatnonzero(batch_of == b_id)
+        start = b_id * batch_size
         b = prep.batch(idx)
         prompts_tokens, mask = b["text_tokens"].to(model.device), b["text_mask"].to(model.device)
         with torch.no_grad():
@@ -69,36 +76,30 @@ def failure_kind(top, gts, hit: int | None, target_id: int) -> str:
     return "angle" if max_iou(top, gts) > IOU_THRESHOLD else "placement"
 
 
-def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
-                   batch_size: int = 64, details: list | None = None) -> dict:
-    """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``.
+def sample_outcomes(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
+                    batch_size: int = 64, details: list | None = None,
+                    index: np.ndarray | None = None) -> tuple[list[dict], float]:
+    """One outcome per prepared sample (from ``reader``) and the seconds the sampler took: everything the
+    metric dict is made of (``summarize``), so shards of an evaluation combine exactly.
 
-    ``details``: a list that gets one dict per sample: {"index", "success", "failure" (None on success),
-    "grasp" [x, y, w, h, theta, score] in the original image's pixels}."""
+    Outcome: {"index" (the sample's place in the whole dataset: ``index`` [N], default 0..N-1), "split"
+    ("base"/"new"), "success", "any_of_k", "source" (or None), "heldout" (a held-out template), "wrong_object"
+    (None without a segmentation), "failure" (None on success), "grasp" (the top-1 [x, y, w, h, theta, score]
+    in the original image's pixels)}. ``details``: a list that gets one dict per sample: {"index" (in
+    ``reader``), "success", "failure", "grasp"}."""
     model.eval()
     t0 = time.perf_counter()
-    top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size)
+    top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size,
+                                   **({} if index is None else {"index": index}))
     elapsed = time.perf_counter() - t0
     heldout = set(getattr(reader, "heldout_templates", None) or [])
     scenes = getattr(reader, "scenes", None)
     seg_cache: dict = {}
-    res: dict = {"base": [], "new": [], "heldout": [], "wrong": [], "wrong_base": [], "wrong_new": [], "any": []}
-    failures = dict.fromkeys(FAILURES, 0)
-    by_source: dict = {}  # source -> ([top-1 success], [some of the K succeeds])
+    outcomes = []
     for i in range(len(prep)):
         s = reader[i]
-        ok = grasp_success(top1[i, :5], prep.gt_all[i])
-        split = "base" if s.split == "base" else "new"
-        res[split].append(ok)
-        any_ok = bool(success_any(every[i], prep.gt_all[i]).any())
-        res["any"].append(any_ok)
-        if s.source is not None:
-            top, anyk = by_source.setdefault(s.source, ([], []))
-            top.append(ok)
-            anyk.append(any_ok)
-        if s.template is not None and s.template in heldout:
-            res["heldout"].append(ok)
-        hit = None
+        ok = bool(grasp_success(top1[i, :5], prep.gt_all[i]))
+        hit = wrong = None
         if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
             if s.scene_id not in seg_cache:
                 seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
@@ -107,17 +108,41 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             x = int(np.clip((top1[i, 0] - px) / scale, 0, obj.shape[1] - 1))
             y = int(np.clip((top1[i, 1] - py) / scale, 0, obj.shape[0] - 1))
             hit = int(obj[y, x])
-            wrong = hit >= 0 and hit != s.target.object_id
-            res["wrong"].append(wrong)
-            res["wrong_" + split].append(wrong)
+            wrong = bool(hit >= 0 and hit != s.target.object_id)
         kind = None if ok else failure_kind(top1[i, :5], prep.gt_all[i], hit, s.target.object_id)
-        if kind is not None:
-            failures[kind] += 1
+        scale, px, py = prep.letterbox[prep.image_index[i]]
+        g = top1[i].astype(np.float64)
+        grasp = [float(v) for v in ((g[0] - px) / scale, (g[1] - py) / scale, g[2] / scale, g[3] / scale, g[4], g[5])]
+        outcomes.append({"index": int(i if index is None else index[i]), "split": "base" if s.split == "base" else
+                         "new", "success": ok, "any_of_k": bool(success_any(every[i], prep.gt_all[i]).any()),
+                         "source": s.source, "heldout": bool(s.template is not None and s.template in heldout),
+                         "wrong_object": wrong, "failure": kind, "grasp": grasp})
         if details is not None:
-            scale, px, py = prep.letterbox[prep.image_index[i]]
-            g = top1[i].astype(np.float64)
-            grasp = [(g[0] - px) / scale, (g[1] - py) / scale, g[2] / scale, g[3] / scale, g[4], g[5]]
-            details.append({"index": i, "success": bool(ok), "failure": kind, "grasp": [float(v) for v in grasp]})
+            details.append({"index": i, "success": ok, "failure": kind, "grasp": grasp})
+    return outcomes, elapsed
+
+
+def summarize(outcomes: list[dict]) -> dict:
+    """The metric dict's figures from per-sample outcomes (``sample_outcomes``), in dataset order."""
+    outcomes = sorted(outcomes, key=lambda o: o["index"])
+    res: dict = {"base": [], "new": [], "heldout": [], "wrong": [], "wrong_base": [], "wrong_new": [], "any": []}
+    failures = dict.fromkeys(FAILURES, 0)
+    by_source: dict = {}  # source -> ([top-1 success], [some of the K succeeds])
+    for o in outcomes:
+        ok, split = o["success"], o["split"]
+        res[split].append(ok)
+        res["any"].append(o["any_of_k"])
+        if o["source"] is not None:
+            top, anyk = by_source.setdefault(o["source"], ([], []))
+            top.append(ok)
+            anyk.append(o["any_of_k"])
+        if o["heldout"]:
+            res["heldout"].append(ok)
+        if o["wrong_object"] is not None:
+            res["wrong"].append(o["wrong_object"])
+            res["wrong_" + split].append(o["wrong_object"])
+        if o["failure"] is not None:
+            failures[o["failure"]] += 1
     seen, unseen = _rate(res["base"]), _rate(res["new"])
     all_ok = res["base"] + res["new"]
     n = max(1, len(all_ok))
@@ -128,24 +153,43 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
             "n_heldout_templates": len(res["heldout"]), "any_of_k": _rate(res["any"]),
             "failures": {k: v / n for k, v in failures.items()},  # unrounded: printed figures round once
             "per_source": {name: {"n": len(top), "success": _rate(top), "any_of_k": _rate(anyk)}
-                           for name, (top, anyk) in sorted(by_source.items())},
-            "steps": steps if sampler == "ddim" else model.cfg.T,
+                           for name, (top, anyk) in sorted(by_source.items())}}
+
+
+def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
+                   batch_size: int = 64, details: list | None = None) -> dict:
+    """Metric dict for a prepared dataset (``lgdkit.prepare.prepare``) whose samples come from ``reader``.
+
+    ``details``: see ``sample_outcomes``."""
+    outcomes, elapsed = sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size, details)
+    return {**summarize(outcomes), "steps": steps if sampler == "ddim" else model.cfg.T,
             "samples": samples, "sampler": sampler, "ms_per_query": round(1e3 * elapsed / max(1, len(prep)), 2)}
 
 
 def evaluate(model="default", data: str = "", steps: int | None = None, samples: int | None = None,
              sampler: str = "ddim", seed: int = 0, format: str | None = None, limit: int | None = None,
              empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
-             show_progress: bool = True, out: str | None = None) -> dict:
+             show_progress: bool = True, out: str | None = None, shard: tuple | str | None = None,
+             batch_size: int = 64) -> dict:
     """Evaluate ``model`` (a loaded LGD, 'default' or a checkpoint path) on the dataset at ``data``.
 
     ``out``: a folder for the pictures (``lgdkit.figures``): ``failures.png`` (the top-1 outcome breakdown)
     and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the
-    result lists them."""
+    result lists them. ``shard`` (K, N) or "K/N": evaluate only the batches ``b`` (of ``batch_size``
+    samples, in dataset order) with ``b % N == K`` and return the shard's record {"shard", "settings",
+    "outcomes", "elapsed_s"} instead of figures; ``merge_shards`` combines the N records into the figures of
+    one run (every figure but ``ms_per_query`` is identical)."""
     from lgdkit.data.formats import open_dataset
     from lgdkit.data.split import Subset
     from lgdkit.prepare import prepare
+    from lgdkit.shard import batch_in_shard, parse_shard
 
+    if batch_size < 1:
+        raise InputError("batch_size must be at least 1.")
+    shard = parse_shard(shard) if shard is not None else None
+    if shard is not None and out is not None:
+        raise InputError("--out draws the pictures of a whole run: give it to no shard (pictures of merged shards "
+                         "are not drawn).")
     if isinstance(model, str):
         from lgdkit.model.io import load_model
 
@@ -156,13 +200,94 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     reader = open_dataset(data, format)
     if limit:
         reader = Subset(reader, range(min(limit, len(reader))))
+    steps, samples = steps or model.cfg.steps, samples or model.cfg.samples
+    if shard is not None:
+        n_total = len(reader)
+        ids = hashlib.sha256("\n".join(reader[i].id for i in range(n_total)).encode()).hexdigest()
+        index = np.array([i for i in range(n_total) if batch_in_shard(i, batch_size, shard)], dtype=np.int64)
+        reader = Subset(reader, index.tolist())
+        prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
+        outcomes, elapsed = sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size,
+                                            index=index)
+        settings = {"model": str(name), "data": str(data), "sample_ids_sha256": ids, "n_samples": n_total,
+                    "steps": steps if sampler == "ddim" else model.cfg.T, "samples": samples, "sampler": sampler,
+                    "seed": seed, "empty_prompt": empty_prompt, "batch_size": batch_size}
+        return {"shard": {"index": shard[0], "count": shard[1]}, "settings": settings, "outcomes": outcomes,
+                "elapsed_s": elapsed}
     prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
     details: list | None = [] if out is not None else None
-    res = score_prepared(model, prep, reader, steps or model.cfg.steps, samples or model.cfg.samples, sampler,
-                         seed, details=details)
+    res = score_prepared(model, prep, reader, steps, samples, sampler, seed, batch_size, details=details)
     res.update(model=str(name), data=str(data), empty_prompt=empty_prompt)
     if out is not None:
         from lgdkit.figures import evaluation_figures
 
         res["figures"] = evaluation_figures(res, details, reader, prep, out)
     return res
+
+
+SHARD_SETTINGS_COMPARED = ("sample_ids_sha256", "n_samples", "model", "steps", "samples", "sampler", "seed",
+                           "empty_prompt", "batch_size")
+"""What the shards of one evaluation must agree on (the data folder's path may differ between machines)."""
+
+
+def merge_shards(records: list) -> dict:
+    """The metric dict of one run from the N shard records of ``evaluate(..., shard=...)`` (dicts, or paths
+    of JSON files holding them). Raises InputError (one sentence) when they are not the complete, disjoint
+    shards of one evaluation. ``ms_per_query`` is the shards' summed sampler time over all samples."""
+    import json
+    from pathlib import Path
+
+    from lgdkit.shard import batch_in_shard, format_indices
+
+    if not records:
+        raise InputError("Give the shard JSON files to merge.")
+    named = []
+    for r in records:
+        if isinstance(r, dict):
+            named.append(("record", r))
+            continue
+        try:
+            rec = json.loads(Path(r).read_text())
+        except OSError as err:
+            raise InputError(f"Cannot read shard file {r} ({err.strerror}).") from None
+        except ValueError:
+            raise InputError(f"{r} is not JSON: not a shard of 'lgdkit eval --shard'.") from None
+        if not isinstance(rec, dict) or not {"shard", "settings", "outcomes"} <= set(rec):
+            raise InputError(f"{r} is not a shard of 'lgdkit eval --shard' (no shard, settings and outcomes).")
+        named.append((str(r), rec))
+    first_name, first = named[0]
+    count = first["shard"]["count"]
+    by_index: dict = {}
+    for name, rec in named:
+        k, n = rec["shard"]["index"], rec["shard"]["count"]
+        if n != count:
+            raise InputError(f"{name} is shard {k}/{n}, but {first_name} is one of {count}: shards of different "
+                             "splits cannot be merged.")
+        for key in SHARD_SETTINGS_COMPARED:
+            if rec["settings"].get(key) != first["settings"].get(key):
+                raise InputError(f"{name} was evaluated with another '{key}' than {first_name} "
+                                 f"({rec['settings'].get(key)!r} vs {first['settings'].get(key)!r}).")
+        if k in by_index:
+            raise InputError(f"Shard {k}/{count} is given twice ({by_index[k]} and {name}).")
+        by_index[k] = name
+    absent = [k for k in range(count) if k not in by_index]
+    if absent:
+        raise InputError(f"Shard{'s' if len(absent) > 1 else ''} {', '.join(f'{k}/{count}' for k in absent)} "
+                         f"missing: give all {count} shard files.")
+    settings = first["settings"]
+    outcomes, seen = [], set()
+    for name, rec in named:
+        shard = (rec["shard"]["index"], count)
+        for o in rec["outcomes"]:
+            i = o["index"]
+            if i in seen or not batch_in_shard(i, settings["batch_size"], shard):
+                raise InputError(f"{name}: sample {i} is not of shard {shard[0]}/{count} or is given twice.")
+            seen.add(i)
+            outcomes.append(o)
+    missing = sorted(set(range(settings["n_samples"])) - seen)
+    if missing:
+        raise InputError(f"Samples {format_indices(missing)} have no outcome (of {settings['n_samples']}).")
+    elapsed = sum(float(rec.get("elapsed_s") or 0.0) for _, rec in named)
+    return {**summarize(outcomes), "steps": settings["steps"], "samples": settings["samples"],
+            "sampler": settings["sampler"], "ms_per_query": round(1e3 * elapsed / max(1, len(outcomes)), 2),
+            "model": settings["model"], "data": settings["data"], "empty_prompt": settings["empty_prompt"]}

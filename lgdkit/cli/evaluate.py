@@ -13,14 +13,19 @@ and its wrong_object_seen / wrong_object_unseen, heldout_templates, any_of_k (so
 succeeds: the ranking's headroom), failures {wrong_object, no_object, angle, placement} (why the top-1
 failed, fractions of all samples: success + failures = 1), per_source {source: {n, success, any_of_k}} (top-1
 and any-of-K success per public dataset a sample came from, from a prompts.json sidecar; {} when no sample
-names one), steps, samples, sampler, ms_per_query."""
+names one), steps, samples, sampler, ms_per_query.
+
+--shard K/N evaluates the batches b (of --batch-size samples, in dataset order) with b % N == K and prints
+the shard's record (JSON: per-sample outcomes); --merge combines the N records into the figures of one run:
+  lgdkit eval --model M --data D --shard 0/2 > eval_0.json     (and 1/2 elsewhere)
+  lgdkit eval --merge eval_0.json eval_1.json"""
 
 
 def register(sub, verb: str, help_text: str) -> None:
     p = sub.add_parser(verb, help=help_text, description=help_text, epilog=EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_model_args(p)
-    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--data", default=None, help="dataset directory (required unless --merge)")
     add_format_arg(p)
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--samples", type=int, default=None, help="grasp samples K per query (default: the model's)")
@@ -31,6 +36,12 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="also write pictures here: failures.png (why top-1 grasps failed) and samples.png (the "
                         "most confident successes and failures with their grasps)")
+    p.add_argument("--batch-size", type=int, default=64, metavar="B",
+                   help="queries sampled together (default 64); shards are whole batches")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="evaluate shard K of N only and print its record as JSON (combine with --merge)")
+    p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                   help="combine the records of all N shards into the figures of one run (no model is run)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -40,13 +51,21 @@ def _fmt(x) -> str:
 
 
 def run(args) -> int:
-    from lgdkit.evaluate import evaluate
+    from lgdkit.errors import InputError
+    from lgdkit.evaluate import evaluate, merge_shards
 
-    res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
-                   seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
-                   text_weights=args.text_weights, device=args.device, show_progress=not args.quiet,
-                   out=args.out)
-    if args.json:
+    if args.merge is not None:
+        if args.shard is not None or args.data is not None:
+            raise InputError("--merge combines shard records: give it without --data and --shard.")
+        res = merge_shards(args.merge)
+    elif args.data is None:
+        raise InputError("Give --data (the dataset to evaluate on), or --merge with shard records.")
+    else:
+        res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
+                       seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
+                       text_weights=args.text_weights, device=args.device, show_progress=not args.quiet,
+                       out=args.out, shard=args.shard, batch_size=args.batch_size)
+    if args.json or args.shard is not None:
         print_json(res)
         return 0
     print(f"model {res['model']} on {res['data']} ({res['sampler']}, {res['steps']} steps, K={res['samples']})")

@@ -6,7 +6,7 @@ PIP := $(PY) -m pip
 # torch first and pinned: on these machines 2.13.0 is a CPU wheel on disk; unpinned it pulls a multi-GB CUDA build.
 TORCH_PIN ?= torch==2.13.0
 
-.PHONY: demo test lint venv default-model clean-venv
+.PHONY: demo test test-ray lint venv default-model clean-venv
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,11 @@ lint: venv
 
 test: venv lint
 	$(VENV)/bin/pytest -n 2 -q
+
+# The Ray engine's test (a local Ray instance); `make test` skips it unless the extra is installed.
+test-ray: venv
+	$(PIP) install -q -e '.[dev,ray]'
+	$(VENV)/bin/pytest -q tests/test_engines.py
 
 demo: venv
 	$(PY) -m lgdkit.demo

@@ -39,3 +39,16 @@ def test_ray_tasks_write_the_local_engines_dataset_and_resume(tmp_path, monkeypa
     assert sorted(p.name for p in (tmp_path / "rs" / "images").iterdir()) == ["0000001.png", "0000003.png"]
     assert (tmp_path / "rs" / "images" / "0000003.png").read_bytes() == \
         (tmp_path / "local" / "images" / "0000003.png").read_bytes()
+
+
+def test_an_unreachable_ray_address_is_one_line_not_minutes_of_retries(tmp_path, monkeypatch):
+    import socket
+
+    pytest.importorskip("ray", reason="ray is not installed (the lgdkit[ray] extra): `make test-ray` runs this")
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setenv("RAY_ADDRESS", f"ray://127.0.0.1:{port}")
+    said = rf"^Cannot reach the Ray cluster at RAY_ADDRESS=ray://127.0.0.1:{port} \(.*\); start it or unset"
+    with pytest.raises(NotAvailableError, match=said):
+        generate_dataset(tmp_path / "d", 2, seed=SEED, size=64, progress=False, engine="ray")

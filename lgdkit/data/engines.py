@@ -43,6 +43,23 @@ def import_ray():
     return ray
 
 
+def check_reachable(address: str, timeout_s: float = 10.0) -> None:
+    """NotAvailableError when ``address`` (``host:port`` or ``ray://host:port``) takes no TCP connection
+    within ``timeout_s``: ``ray.init`` itself retries for minutes before it gives up."""
+    import socket
+
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", "local" and other forms Ray resolves itself
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        why = err.strerror or "timed out"
+        raise NotAvailableError(f"Cannot reach the Ray cluster at RAY_ADDRESS={address} ({why}); start it or "
+                                "unset RAY_ADDRESS for a local Ray.") from None
+
+
 def ray_scenes(seed: int, indices: list, cfg, workers: int = 1):
     """Yield ``make_scene`` results for ``indices``, in that order, computed as Ray tasks."""
     ray = import_ray()
@@ -51,6 +68,7 @@ def ray_scenes(seed: int, indices: list, cfg, workers: int = 1):
     if not ray.is_initialized():
         try:
             if address:
+                check_reachable(address)
                 ray.init(address=address, logging_level=logging.WARNING)
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)

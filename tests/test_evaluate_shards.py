@@ -26,12 +26,23 @@ def _figures(res: dict) -> dict:
     return {k: v for k, v in res.items() if k != "ms_per_query"}
 
 
+def _on_own_machine(tmp_path, monkeypatch, name):
+    """Each shard computes its own feature and prompt caches, as on a machine of its own."""
+    from lgdkit.cache import ENV
+
+    monkeypatch.setenv(ENV, str(tmp_path / name))
+
+
 @pytest.mark.parametrize("n", [2, 3])
-def test_merged_shards_give_the_figures_and_grasps_of_one_run(setup, n):
+def test_merged_shards_give_the_figures_and_grasps_of_one_run(setup, n, tmp_path, monkeypatch):
     model, data = setup
+    _on_own_machine(tmp_path, monkeypatch, "whole")
     whole = evaluate(model, data, samples=4, batch_size=BATCH, show_progress=False)
-    records = [evaluate(model, data, samples=4, batch_size=BATCH, show_progress=False, shard=f"{k}/{n}")
-               for k in range(n)]
+    records = []
+    for k in range(n):
+        _on_own_machine(tmp_path, monkeypatch, f"shard{k}")
+        records.append(evaluate(model, data, samples=4, batch_size=BATCH, show_progress=False, shard=f"{k}/{n}"))
+    assert all((tmp_path / f"shard{k}").is_dir() for k in range(n))
     assert sorted(o["index"] for r in records for o in r["outcomes"]) == list(range(14))
     assert all(len(r["outcomes"]) < 14 for r in records)
     merged = merge_shards(records[::-1])

@@ -158,3 +158,14 @@ def test_cli_generate_shard_and_merge(gen, tmp_path, capsys):
     assert main(["data", "merge", str(tmp_path / "m2"), str(tmp_path / "c0")]) == 2
     assert capsys.readouterr().err.strip().endswith("Shard 1/2 missing: give all 2 shard folders (got 0/2).")
     assert main(["data", "generate", str(tmp_path / "x"), "--scenes", "3", "--shard", "2/2"]) == 2
+
+
+def test_merge_refuses_a_shard_that_a_generator_is_writing(gen, tmp_path):
+    from lgdkit.data.native import lock_for_writing
+
+    lock = lock_for_writing(gen / "s1")
+    try:
+        assert "is being written by another lgdkit process" in _refusal(tmp_path / "m", [gen / "s0", gen / "s1",
+                                                                                          gen / "s2"])
+    finally:
+        lock.close()

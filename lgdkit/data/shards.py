@@ -26,6 +26,7 @@ from lgdkit.data.native import (
     _atomic_write_bytes,
     _fsync_dir,
     _split_lines,
+    lock_for_writing,
 )
 from lgdkit.errors import DataFormatError, InputError
 from lgdkit.shard import format_indices
@@ -82,10 +83,22 @@ def merge_shards(out, shard_dirs) -> dict:
         raise InputError("Give the shard folders to merge.")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out} exists and is not empty; merge writes a new dataset.")
-    opened = []
     for d in dirs:
         if not d.is_dir():
             raise InputError(f"Shard folder {d} does not exist.")
+    locks = []  # no generator may write a shard while it is merged
+    try:
+        for d in dict.fromkeys(d.absolute() for d in dirs):
+            locks.append(lock_for_writing(d))
+        return _merge_locked(out, dirs)
+    finally:
+        for f in locks:
+            f.close()
+
+
+def _merge_locked(out: Path, dirs: list) -> dict:
+    opened = []
+    for d in dirs:
         ds = NativeDataset(d)
         try:
             ds.validate()
@@ -147,7 +160,9 @@ def merge_shards(out, shard_dirs) -> dict:
     counts = {"scenes": len(owner), "samples": 0, "samples_per_split": {s: 0 for s in SPLITS}, "grasps": 0}
     tmp = out.absolute().parent / f".{out.name}.merge-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
+    lock = None
     try:
+        lock = lock_for_writing(tmp)  # the dataset's lock file, as every writer leaves one
         for sub in ("images", "depth", "seg"):
             (tmp / sub).mkdir(parents=True)
         scene_lines, manifest_lines = [], []
@@ -176,6 +191,8 @@ def merge_shards(out, shard_dirs) -> dict:
         os.rename(tmp, out)
         _fsync_dir(out.absolute().parent)
     finally:
+        if lock is not None:
+            lock.close()
         shutil.rmtree(tmp, ignore_errors=True)
     return {"out_dir": str(out.absolute()), "shards": count, "scenes": counts["scenes"],
             "samples": counts["samples"]}

@@ -68,6 +68,47 @@ def test_ddim_with_all_steps_and_exact_x0_recovers_x0():
     assert torch.allclose(x, x0, atol=1e-5)
 
 
+@pytest.mark.parametrize("steps,ddpm", [(10, False), (3, False), (1, False), (1000, True)])
+def test_sampler_coefficients_are_the_ddim_and_ddpm_steps(steps, ddpm):
+    """The sampler applies x_prev = c0·x̂0 + ct·x_t + σ·noise with ``coefficients``: the same as the reference
+    ``ddim_step`` / ``ddpm_step`` at every step."""
+    d = GaussianDiffusion(1000)
+    ts = list(range(1000, 0, -1)) if ddpm else d.ddim_timesteps(steps)
+    coef = d.coefficients(ts, ddpm)
+    g = torch.Generator().manual_seed(steps)
+    for i in list(range(len(ts)))[:: max(1, len(ts) // 25)] + [len(ts) - 1]:
+        t = ts[i]
+        x, x0, noise = (torch.randn(4, GRASP_DIM, generator=g) for _ in range(3))
+        if ddpm:
+            want = d.ddpm_step(x, x0, t, noise)
+        else:
+            want = d.ddim_step(x, x0, t, ts[i + 1] if i + 1 < len(ts) else 0)
+        inv, c0, ct, sigma = coef[i]
+        assert inv == pytest.approx(1 / max(float(d.ab_at(t).sqrt()), 1e-4), rel=1e-6)
+        assert torch.allclose(c0 * x0 + ct * x + sigma * noise, want, atol=1e-5)
+
+
+@pytest.mark.parametrize("preset,overrides", [("tiny", {}), ("tiny", {"use_x0_tilde": False}),
+                                              ("tiny", {"denoiser_local": True})])
+def test_denoiser_condition_and_step_equal_forward(preset, overrides):
+    """The sampler's factored denoiser (loop-invariant terms once per query) is ``forward``."""
+    from lgdkit.model.lgd import Denoiser
+
+    cfg = make_config(preset, **overrides)
+    torch.manual_seed(1)
+    den = Denoiser(cfg).eval()
+    B, K, S = 2, 3, 4
+    t = torch.tensor([1000, 700, 300, 1])
+    x0_tilde, z_vl = torch.randn(B, GRASP_DIM), torch.randn(B, cfg.d_vl)
+    per_step, per_query = den.condition(t, x0_tilde, z_vl)
+    assert per_step.shape == (S, cfg.denoiser_hidden) and per_query.shape == (B, cfg.denoiser_hidden)
+    for i in range(S):
+        x, local = torch.randn(B * K, GRASP_DIM), torch.randn(B * K, cfg.d_model)
+        cond = per_query.repeat_interleave(K, 0) + per_step[i]
+        want = den(x, t[i].repeat(B * K), x0_tilde.repeat_interleave(K, 0), z_vl.repeat_interleave(K, 0), local)
+        assert torch.allclose(den.step(x, cond, local), want, atol=1e-5)
+
+
 def test_codec_round_trip_and_angle_periodicity(tiny_model):
     codec = tiny_model.core.codec
     g = torch.tensor([[10.0, 20.0, 15.0, 5.0, 0.3], [30.0, 40.0, 20.0, 8.0, -1.2]])

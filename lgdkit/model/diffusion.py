@@ -81,6 +81,30 @@ class GaussianDiffusion(nn.Module):
             return torch.ones((), dtype=self.alpha_bar.dtype, device=self.alpha_bar.device)
         return self.alpha_bar[t - 1]
 
+    def coefficients(self, ts: list[int], ddpm: bool) -> list[list[float]]:
+        """The samplers' per-step constants [len(ts), 4] for timesteps ``ts`` (T down to 1): 1 / max(sqrt(ᾱ_t),
+        1e-4) (the local-feature rescaling), then (c0, ct, σ) with x_prev = c0·x̂0 + ct·x_t + σ·noise, which is
+        :meth:`ddim_step` (σ = 0, the next of ``ts`` as t_prev) or :meth:`ddpm_step` rearranged."""
+        rows: list[list[float]] = []
+        ab = self.alpha_bar.double()
+        for i in range(len(ts)):
+            t = ts[i]
+            ab_t = ab[t - 1]
+            t_prev = t - 1 if ddpm else (ts[i + 1] if i + 1 < len(ts) else 0)
+            ab_prev = ab[t_prev - 1] if t_prev > 0 else torch.ones((), dtype=ab.dtype, device=ab.device)
+            inv = 1.0 / float(ab_t.sqrt().clamp(min=1e-4))
+            if ddpm:
+                beta_t = 1 - ab_t / ab_prev
+                c0 = ab_prev.sqrt() * beta_t / (1 - ab_t)
+                ct = (1 - beta_t).sqrt() * (1 - ab_prev) / (1 - ab_t)
+                sigma = (beta_t * (1 - ab_prev) / (1 - ab_t)).sqrt() if t > 1 else torch.zeros_like(ab_t)
+                rows.append([inv, float(c0), float(ct), float(sigma)])
+            else:
+                # eps = (x_t - sqrt(ᾱ_t) x̂0) / sqrt(1 - ᾱ_t); x_prev = sqrt(ᾱ_prev) x̂0 + sqrt(1 - ᾱ_prev) eps
+                r = (1 - ab_prev).sqrt() / (1 - ab_t).clamp(min=1e-12).sqrt()
+                rows.append([inv, float(ab_prev.sqrt() - r * ab_t.sqrt()), float(r), 0.0])
+        return rows
+
     def ddim_step(self, x_t: torch.Tensor, x0_hat: torch.Tensor, t: int, t_prev: int) -> torch.Tensor:
         """Deterministic DDIM (eta = 0) from t to t_prev (< t; 0 = the end) given the predicted x0."""
         ab_t = self.ab_at(t)

@@ -103,7 +103,10 @@ class Denoiser(nn.Module):
 
     def __init__(self, cfg: LGDConfig):
         super().__init__()
+        self.weight_read_directly = ["inp"]  # ``condition``/``step`` slice ``inp.weight`` (export keeps it fp32)
         self.d_ts = cfg.d_ts
+        self.d_vlp = cfg.d_vlp
+        self.d_df = cfg.d_df
         self.use_x0_tilde = cfg.use_x0_tilde
         self.use_local = cfg.denoiser_local
         self.ts = mlp(cfg.d_ts, cfg.d_ts * 4, cfg.d_ts)
@@ -128,6 +131,33 @@ class Denoiser(nn.Module):
         if self.use_local:
             parts.append(self.loc(local))
         h = self.inp(torch.cat(parts, dim=-1))
+        for blk in self.blocks:
+            h = h + blk(h)
+        return self.out(h)
+
+    def condition(self, t: Tensor, x0_tilde: Tensor, z_vl: Tensor) -> Tuple[Tensor, Tensor]:
+        """The sampler's loop-invariant part of ``inp``: ``forward``'s first layer is linear in its concatenated
+        inputs, so the parts that do not depend on x_t are computed once per query, not once per sample and
+        step. t [S] (the sampler's timesteps), x0_tilde [B, 6], z_vl [B, ℓ] -> (per step [S, hid], per query
+        [B, hid], bias included)."""
+        w = self.inp.weight
+        o = self.d_ts
+        per_step = F.linear(self.ts(timestep_embedding(t, self.d_ts)), w[:, :o])
+        per_query = F.linear(self.vl(z_vl), w[:, o:o + self.d_vlp], self.inp.bias)
+        o += self.d_vlp + self.d_df
+        if self.use_x0_tilde:
+            per_query = per_query + F.linear(self.est(x0_tilde), w[:, o:o + self.d_df])
+        return per_step, per_query
+
+    def step(self, x_t: Tensor, cond: Tensor, local: Tensor) -> Tensor:
+        """= ``forward`` given ``cond`` [R, hid] (a row of :meth:`condition`'s per-step part plus its query's
+        per-query part): x_t [R, 6], local [R, d] -> x̂0 [R, 6]."""
+        w = self.inp.weight
+        o = self.d_ts + self.d_vlp
+        h = torch.addmm(cond, self.df(x_t), w[:, o:o + self.d_df].t())
+        if self.use_local:
+            o = w.shape[1] - self.d_df
+            h = torch.addmm(h, self.loc(local), w[:, o:].t())
         for blk in self.blocks:
             h = h + blk(h)
         return self.out(h)
@@ -235,6 +265,14 @@ class LGDHead(nn.Module):
         fmap = img.transpose(1, 2).reshape(B, img.shape[2], self.grid, self.grid)
         return attn, z_vl, x0_tilde, fmap
 
+    def local_features_at(self, fmap: Tensor, x_t: Tensor, inv_sqrt_ab: float) -> Tensor:
+        """= ``local_features`` at one timestep for every row, given 1 / max(sqrt(ᾱ_t), 1e-4)."""
+        B = fmap.shape[0]
+        R = x_t.shape[0] // B
+        xy = (x_t[:, :2] * inv_sqrt_ab).clamp(-1.0, 1.0).reshape(B, 1, R, 2)
+        f = F.grid_sample(fmap, xy, mode="bilinear", align_corners=False)  # [B, d, 1, R]
+        return f.squeeze(2).transpose(1, 2).reshape(B * R, fmap.shape[1])
+
     def local_features(self, fmap: Tensor, x_t: Tensor, ab: Tensor) -> Tensor:
         """Image features [B*R, d] at each noisy grasp's centre rescaled to x0's scale (x_t / sqrt(ᾱ_t),
         clamped to the image): "look where you are". x_t [B*R, 6] (rows grouped per query), ab [B*R, 1]."""
@@ -321,8 +359,6 @@ class LGDHead(nn.Module):
         B = patches.shape[0]
         K = samples
         D = x0_tilde.shape[-1]
-        z_rep = z_vl.unsqueeze(1).expand(B, K, z_vl.shape[-1]).reshape(B * K, -1)
-        est_rep = x0_tilde.unsqueeze(1).expand(B, K, D).reshape(B * K, D)
         n = B * K * D
         x = gaussian_noise(seed, n, 0).to(patches.device).reshape(B * K, D)
         x0_hat = x
@@ -330,18 +366,22 @@ class LGDHead(nn.Module):
             ts = list(range(self.T, 0, -1))
         else:
             ts = self.diffusion.ddim_timesteps(steps)
+        # Everything that does not depend on x_t is computed before the loop, for all steps at once: the
+        # denoiser's timestep and query terms, and the sampler's coefficients (as floats, so that each step is a
+        # few large [B*K, ...] ops and no small tensor work).
+        t_all = torch.tensor(ts, dtype=torch.int64, device=patches.device)
+        per_step, per_query = self.denoiser.condition(t_all, x0_tilde, z_vl)
+        per_query = per_query.unsqueeze(1).expand(B, K, per_query.shape[-1]).reshape(B * K, -1)
+        coef = self.diffusion.coefficients(ts, ddpm)
         for i in range(len(ts)):
-            t = ts[i]
-            tt = torch.full([B * K], t, dtype=torch.int64, device=patches.device)
-            ab = self.diffusion.ab_at(t).reshape(1, 1).expand(B * K, 1)
-            local = self.local_features(fmap, x, ab)
-            x0_hat = self.denoiser(x, tt, est_rep, z_rep, local).clamp(-1.0, 1.0)
-            if ddpm:
+            c = coef[i]
+            local = self.local_features_at(fmap, x, c[0])
+            x0_hat = self.denoiser.step(x, per_query + per_step[i], local).clamp(-1.0, 1.0)
+            if ddpm and ts[i] > 1:
                 noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
-                x = self.diffusion.ddpm_step(x, x0_hat, t, noise)
+                x = torch.add(x0_hat * c[1], x, alpha=c[2]) + noise * c[3]
             else:
-                t_prev = ts[i + 1] if i + 1 < len(ts) else 0
-                x = self.diffusion.ddim_step(x, x0_hat, t, t_prev)
+                x = torch.add(x0_hat * c[1], x, alpha=c[2])
         return x0_hat.reshape(B, K, D), attn, z_vl, fmap
 
     def rank(self, x0: Tensor, attn: Tensor, z_vl: Tensor, fmap: Tensor) -> Tensor:

@@ -1,8 +1,10 @@
 """Benchmarks that print their figures, measured side by side in one run (``lgdkit bench ...``).
 
 ``latency``: per-query latency of the eager model vs the TorchScript export (cached prompt), DDIM-S (and, on
-request, the 1000-step DDPM sampler), the split between encoders, fusion and sampling, stream FPS with a fixed
-prompt, and the artifact size. ``training``: training throughput (samples/s) of a preset on a dataset.
+request, the 1000-step DDPM sampler), the split between encoders, fusion and sampling with each stage's
+achieved GFLOP/s against the machine's peak (a matmul probe in the same run), the TorchScript export at each
+precision and over a short K x threads sweep, stream FPS with a fixed prompt, and the artifact size.
+``training``: training throughput (samples/s) of a preset on a dataset.
 """
 
 from __future__ import annotations
@@ -59,16 +61,62 @@ def _time(fn, runs: int, warmup: int = 1, tick=None) -> list:
     return out
 
 
+def peak_gflops(dtype: torch.dtype = torch.float32, n: int = 1024, calls: int = 5) -> float:
+    """This machine's matmul peak in GFLOP/s at the current thread count: the best of ``calls`` n x n x n
+    products (a short probe, ~0.1 s in fp32 on two cores; bf16 uses AMX where the CPU has it)."""
+    a = torch.randn(n, n).to(dtype)
+    b = torch.randn(n, n).to(dtype)
+    a @ b
+    best = float("inf")
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n ** 3 / best / 1e9
+
+
+def _flops(fn) -> int:
+    """FLOPs of one call of ``fn`` (matmuls and convolutions, counted by torch's FlopCounterMode)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def _interleaved(fns: dict, runs: int, warmup: int, tick=None) -> dict:
+    """Time several callables round-robin (one call of each per round), so that they share whatever load the
+    machine has: their ratios are fair even when the absolute figures drift. -> name: [ms, ...]."""
+    out: dict = {k: [] for k in fns}
+    for r in range(warmup + runs):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            if r >= warmup:
+                out[k].append((time.perf_counter() - t0) * 1e3)
+            if tick:
+                tick()
+    return out
+
+
+def _p(xs: list) -> dict:
+    return {"p50_ms": round(_pct(xs, 0.5), 1), "p95_ms": round(_pct(xs, 0.95), 1)}
+
+
 def bench_latency(model="default", runs: int = 5, steps: int | None = None, samples: int | None = None,
                   prompt: str = "grasp the red mug by its handle", image=None, threads: int | None = None,
                   text_weights: str | None = None, ddpm: bool = False, ddpm_runs: int = 1, warmup: int = 1,
-                  show_progress: bool = True) -> dict:
+                  show_progress: bool = True, precisions: tuple = ("fp32", "bf16", "int8"),
+                  sweep_samples: tuple = (8,), sweep_threads: tuple = (1, 2)) -> dict:
     """Latency figures in milliseconds (p50/p95), all measured in this one call on this machine.
 
     Each figure is ``runs`` timed calls after ``warmup`` untimed ones. ``ddpm``: also time the 1000-step DDPM
     sampler (``ddpm_runs`` calls; 100x the DDIM-10 sampling time, minutes on a small CPU), else its figures
-    are None."""
-    from lgdkit.export import export_model, load_exported, sample_image
+    are None. ``torchscript_variants``: the export at each of ``precisions`` (K = the model's) and, in fp32, at
+    each K of ``sweep_samples``, each timed with the prompt encoded per call and cached, at each thread count
+    of ``sweep_threads``, round-robin so that the variants share the machine's load; ``best_threads`` is the
+    count with the lowest fp32 p50 at the model's K."""
+    from lgdkit.export import PRECISIONS, export_model, load_exported, sample_image
     from lgdkit.model.io import load_model
 
     if runs < 1 or warmup < 0 or ddpm_runs < 1:
@@ -76,6 +124,13 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
 
         raise InputError(f"--runs and --ddpm-runs must be at least 1 and --warmup at least 0 (got {runs}, "
                          f"{ddpm_runs}, {warmup}).")
+    bad = [p for p in precisions if p not in PRECISIONS]
+    if bad or not precisions or any(int(k) < 1 for k in sweep_samples) or any(int(t) < 1 for t in sweep_threads):
+        from lgdkit.errors import InputError
+
+        raise InputError(f"--precisions takes {', '.join(PRECISIONS)}, and --sweep-samples / --sweep-threads "
+                         f"positive integers (got {', '.join(map(str, precisions))}; "
+                         f"{', '.join(map(str, sweep_samples))}; {', '.join(map(str, sweep_threads))}).")
     if threads:
         torch.set_num_threads(threads)
     m = load_model(model, text_weights=text_weights) if isinstance(model, str | Path) else model
@@ -87,7 +142,12 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
     cache = m.encode_prompt(prompt)
     core = m.core
     n = runs + warmup
-    bar = _Progress(7 * n + runs + (ddpm_runs if ddpm else 0), show_progress)
+    variants = [(p, samples) for p in precisions] + [("fp32", int(k)) for k in sweep_samples
+                                                     if int(k) != samples and "fp32" in precisions]
+    threads_run = torch.get_num_threads()
+    sweep_threads = tuple(dict.fromkeys([threads_run] + [int(t) for t in sweep_threads]))  # the run's first
+    bar = _Progress(6 * n + runs + (ddpm_runs if ddpm else 0) + 2 * n * len(variants) * len(sweep_threads),
+                    show_progress)
     try:
         with torch.no_grad():
             bar.stage("eager, cached prompt", n)
@@ -111,11 +171,37 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                 bar.stage("DDPM, 1000 steps", ddpm_runs)
                 ddpm_ms = _time(lambda: core.sample(patches, cache[0], cache[1], 0, steps, samples, True),
                                 ddpm_runs, 0, bar.tick)
-            bar.stage("TorchScript export and its calls", n)
+            flops = {"text_encoder": _flops(lambda: core.encode_prompt(prompt)),
+                     "vision_encoder": _flops(lambda: core.encode_image(lb)),
+                     "fusion": _flops(lambda: core.head.fuse(patches, cache[0], cache[1])
+                                      if hasattr(core.head, "fuse") else None),
+                     "sampling": _flops(lambda: core.sample(patches, cache[0], cache[1], 0, steps, samples, False))}
+            flops["sampling"] = max(0, flops["sampling"] - flops["fusion"])
+            peak = {"fp32": round(peak_gflops(torch.float32), 1)}
+            if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+                peak["bf16"] = round(peak_gflops(torch.bfloat16), 1)
+            bar.stage("TorchScript exports and their calls", 2 * n * len(variants) * len(sweep_threads))
+            reports, table = {}, []
             with tempfile.TemporaryDirectory() as d:
-                rep = export_model(m, Path(d) / "lgd.ts", steps=steps, samples=samples)
-                ts, _ = load_exported(rep["artifact"])
-                script = _time(lambda: ts(timg, prompt, 0), runs, warmup, bar.tick)
+                mods = {}
+                for prec, k in variants:
+                    rep = export_model(m, Path(d) / f"lgd_{prec}_{k}.ts", steps=steps, samples=k, precision=prec)
+                    reports[(prec, k)] = rep
+                    mods[(prec, k)] = load_exported(rep["artifact"])[0]
+                fns = {}
+                for key, ts in mods.items():
+                    tok = ts.encode_prompt(prompt)
+                    fns[key + ("prompt each call",)] = lambda ts=ts: ts(timg, prompt, 0)
+                    fns[key + ("cached prompt",)] = lambda ts=ts, tok=tok: ts.infer_tokens(timg, tok[0], tok[1], 0)
+                for th in sweep_threads:
+                    torch.set_num_threads(th)
+                    times = _interleaved(fns, runs, warmup, bar.tick)
+                    for (prec, k, how), xs in times.items():
+                        table.append({"precision": prec, "samples": k, "threads": th, "prompt": how, **_p(xs)})
+                torch.set_num_threads(threads_run)
+            rep = reports[(precisions[0], samples)]
+            head = next(r for r in table if r["precision"] == rep["precision"] and r["samples"] == samples and
+                        r["threads"] == threads_run and r["prompt"] == "prompt each call")
             # a stream: the prompt encoded once, one predict per frame
             bar.stage("stream", runs)
             frames = [np.roll(img, 3 * i, axis=1) for i in range(runs)]
@@ -127,17 +213,30 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
     finally:
         bar.close()
     sampling_only = max(0.0, statistics.median(sampling) - statistics.median(fusion))
+    split = {"text_encoder": _pct(text, 0.5), "vision_encoder": _pct(vision, 0.5), "fusion": _pct(fusion, 0.5),
+             "sampling": sampling_only}
+    fp32_k = [r for r in table if r["precision"] == "fp32" and r["samples"] == samples and
+              r["prompt"] == "prompt each call"]
     return {
         "threads": torch.get_num_threads(), "image_size": cfg.image_size, "samples": samples, "runs": runs,
         "eager_p50_ms": round(_pct(eager, 0.5), 1), "eager_p95_ms": round(_pct(eager, 0.95), 1),
         "eager_uncached_p50_ms": round(_pct(eager_full, 0.5), 1),
-        "torchscript_p50_ms": round(_pct(script, 0.5), 1), "torchscript_p95_ms": round(_pct(script, 0.95), 1),
+        "torchscript_p50_ms": head["p50_ms"], "torchscript_p95_ms": head["p95_ms"],
+        "torchscript_precision": rep["precision"],
         "torchscript_includes_text_encoder": True,
         "ddim_steps": steps, "ddim_p50_ms": round(_pct(sampling, 0.5), 1),
         "ddpm1000_p50_ms": None if ddpm_ms is None else round(_pct(ddpm_ms, 0.5), 1),
         "ddim_speedup": None if ddpm_ms is None else round(_pct(ddpm_ms, 0.5) / max(_pct(sampling, 0.5), 1e-9), 1),
         "split_p50_ms": {"text_encoder": round(_pct(text, 0.5), 1), "vision_encoder": round(_pct(vision, 0.5), 1),
                          "fusion": round(_pct(fusion, 0.5), 1), "sampling": round(sampling_only, 1)},
+        "stage_gflop": {k: round(v / 1e9, 3) for k, v in flops.items()},
+        "stage_gflops_per_s": {k: round(flops[k] / 1e6 / max(ms, 1e-6), 1) for k, ms in split.items()},
+        "peak_gflops_per_s": peak,
+        "torchscript_variants": table,
+        "best_threads": min(fp32_k, key=lambda r: r["p50_ms"])["threads"] if fp32_k else None,
+        "exports": [{"precision": p, "samples": k, "artifact_mb": r["artifact_mb"],
+                     "max_abs_diff": r["max_abs_diff"], "tolerance": r["tolerance"],
+                     "max_abs_diff_vs_fp32": r["max_abs_diff_vs_fp32"]} for (p, k), r in reports.items()],
         "stream_fps": round(fps, 1), "artifact_mb": rep["artifact_mb"], "export_max_abs_diff": rep["max_abs_diff"],
     }
 

@@ -4,12 +4,20 @@ The artifact's ``forward(image: Tensor[H, W, 3] uint8, prompt: str, seed: int = 
 whole inference path inside TorchScript: WordPiece tokenizer, MiniLM, vision backbone, fusion, the DDIM (or
 DDPM) sampler with its counter-based noise, ranking, letterbox pre-processing and the mapping back to the
 original pixels. Rows are (x, y, w, h, θ, score), best first, in the convention of ``lgdkit detect --json``.
-``attention(image, prompt, seed)`` returns the prompt's attention map [H, W]. ``config.json``,
-``export.json`` (steps, samples, sampler) and ``lgdkit_version.txt`` travel in ``_extra_files``.
+``attention(image, prompt, seed)`` returns the prompt's attention map [H, W]; ``encode_prompt(prompt)`` and
+``infer_tokens(image, tokens, mask, seed)`` split a query so that a stream encodes its prompt once.
+``config.json``, ``export.json`` (steps, samples, sampler, precision) and ``lgdkit_version.txt`` travel in
+``_extra_files``.
+
+Speed: the scripted module is frozen (weights become constants; batch norm folded into the convolutions), the
+vision backbone runs channels-last, and ``precision`` can put the Linear layers (text encoder, fusion FFNs,
+denoiser, scorer) in bf16 (AMX / AVX-512 bf16 CPUs) or dynamic int8. ``torch.jit.optimize_for_inference``'s
+MKL-DNN graph is not used: its artifact does not load back (``torch.jit.load`` fails on its constants).
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import os
@@ -20,13 +28,20 @@ from typing import Tuple
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lgdkit import __version__
-from lgdkit.errors import ModelFileError
+from lgdkit.errors import InputError, ModelFileError
 
 log = logging.getLogger(__name__)
 EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
+# Self-check tolerance (max |artifact - eager twin|, pixels) per precision. The twin is the eager model with the
+# same precision applied, so the check is the export's fidelity; what the precision costs against fp32 is
+# measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's conv-bn folding,
+# and the ten sampler steps amplify that, hence the looser bound.
+PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 1.0}
+METHODS = ("infer", "attention", "encode_prompt", "infer_tokens")
 
 
 class ExportedLGD(nn.Module):
@@ -57,6 +72,92 @@ class ExportedLGD(nn.Module):
             out = self.core.infer(image, prompt, seed, self.steps, self.samples, self.ddpm)
         return out
 
+    @torch.jit.export
+    def encode_prompt(self, prompt: str) -> Tuple[Tensor, Tensor]:
+        """The prompt's token states [1, L, Dt] and mask [1, L], for :meth:`infer_tokens`."""
+        with torch.no_grad():
+            out = self.core.encode_prompt(prompt)
+        return out
+
+    @torch.jit.export
+    def infer_tokens(self, image: Tensor, tokens: Tensor, mask: Tensor, seed: int = 0) -> Tuple[Tensor, Tensor]:
+        """= :meth:`infer` with the prompt already encoded by :meth:`encode_prompt`."""
+        with torch.no_grad():
+            out = self.core.infer_tokens(image, tokens, mask, seed, self.steps, self.samples, self.ddpm)
+        return out
+
+
+class Bf16Linear(nn.Module):
+    """A Linear layer computing in bfloat16 (weights stored in bf16; input cast in, output cast back to the
+    input's dtype): what CPU autocast does to ``linear``, written out because TorchScript does not record
+    autocast."""
+
+    def __init__(self, linear: nn.Linear):
+        super().__init__()
+        self.weight = nn.Parameter(linear.weight.detach().to(torch.bfloat16), requires_grad=False)
+        b = linear.bias
+        self.bias = None if b is None else nn.Parameter(b.detach().to(torch.bfloat16), requires_grad=False)
+        self.in_features = linear.in_features
+        self.out_features = linear.out_features
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.linear(x.to(torch.bfloat16), self.weight, self.bias).to(x.dtype)
+
+
+def _plain_linears(core: nn.Module) -> list[str]:
+    """Names of the Linear layers whose ``forward`` is what uses them: exact ``nn.Linear`` (not the attention
+    blocks' out projections, whose weights ``MultiheadAttention`` reads itself), outside attention and
+    transformer blocks, and not a layer its owner reads ``.weight`` of (``Denoiser.inp``)."""
+    skip = (nn.MultiheadAttention, nn.TransformerEncoderLayer)
+    names, owners = [], {}
+    for name, mod in core.named_modules():
+        for child_name, _ in mod.named_children():
+            owners[f"{name}.{child_name}" if name else child_name] = mod
+    for name, mod in core.named_modules():
+        if type(mod) is not nn.Linear:
+            continue
+        parents = [owners.get(".".join(name.split(".")[:i])) for i in range(1, name.count(".") + 1)]
+        if any(isinstance(p, skip) for p in parents):
+            continue
+        owner, leaf = owners.get(name), name.rsplit(".", 1)[-1]
+        if leaf in getattr(owner, "weight_read_directly", ()):
+            continue
+        names.append(name)
+    return names
+
+
+def with_precision(core: nn.Module, precision: str) -> nn.Module:
+    """A copy of ``core`` for inference at ``precision`` (fp32 | bf16 | int8); ``core`` is not changed.
+
+    All precisions: the vision backbone in channels-last memory format. bf16 and int8 change the Linear layers
+    of :func:`_plain_linears`: bf16 weights and matmuls, or dynamic int8 quantisation (int8 weights,
+    activations quantised per call). Everything else (convolutions, attention, norms, the sampler) stays fp32.
+    """
+    if precision not in PRECISIONS:
+        raise InputError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}.")
+    core = copy.deepcopy(core).eval()
+    core.vision.to(memory_format=torch.channels_last)
+    names = _plain_linears(core)
+    if precision == "bf16":
+        if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            log.warning("this CPU has no native bf16 (AVX-512 bf16 / AMX): the bf16 export will be slow here")
+        for name in names:
+            parent_name, _, leaf = name.rpartition(".")
+            parent = core.get_submodule(parent_name) if parent_name else core
+            setattr(parent, leaf, Bf16Linear(getattr(parent, leaf)))
+    elif precision == "int8":
+        from torch.ao.quantization import default_dynamic_qconfig, quantize_dynamic
+
+        core = quantize_dynamic(core, {n: default_dynamic_qconfig for n in names}, dtype=torch.qint8)
+    return core
+
+
+def script_exported(core: nn.Module, steps: int, samples: int, ddpm: bool) -> torch.jit.ScriptModule:
+    """Script ``ExportedLGD`` around ``core`` and freeze it (weights and settings become constants, batch
+    norm folds into the convolutions), keeping every entry point."""
+    scripted = torch.jit.script(ExportedLGD(core, steps, samples, ddpm).eval())
+    return torch.jit.freeze(scripted, preserved_attrs=list(METHODS))
+
 
 def sample_image(size: int = 224) -> np.ndarray:
     """A deterministic test picture (gradient + two coloured blocks) for the self-check."""
@@ -68,13 +169,20 @@ def sample_image(size: int = 224) -> np.ndarray:
 
 
 def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", steps: int | None = None,
-                 samples: int | None = None, sampler: str = "ddim", tolerance_px: float = 1e-2,
-                 text_weights: str | None = None, check_prompt: str = "grasp the red block") -> dict:
-    """Script, save (atomically), reload and check the artifact against the eager model.
+                 samples: int | None = None, sampler: str = "ddim", tolerance_px: float | None = None,
+                 text_weights: str | None = None, check_prompt: str = "grasp the red block",
+                 precision: str = "fp32") -> dict:
+    """Script, freeze, save (atomically), reload and check the artifact against the eager model.
 
-    Returns a report with the artifact path, size, the max |difference| of the check and timings.
-    Raises ``ModelFileError`` when the reloaded artifact differs from the eager model above ``tolerance_px``.
+    ``precision``: fp32 | bf16 | int8 (:func:`with_precision`); the check compares with the eager model at the
+    same precision, within ``tolerance_px`` (default: ``PRECISIONS[precision]``), and reports the max |diff|
+    from the fp32 eager model too (``max_abs_diff_vs_fp32``). Returns a report with the artifact path, size,
+    the differences and timings. Raises ``ModelFileError`` when the reloaded artifact differs from its eager
+    twin above the tolerance.
     """
+    if precision not in PRECISIONS:
+        raise InputError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}.")
+    tolerance_px = PRECISIONS[precision] if tolerance_px is None else float(tolerance_px)
     from lgdkit.model.io import load_model
 
     if isinstance(model, str | Path):
@@ -88,10 +196,11 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
     samples = int(samples or cfg.samples)
     ddpm = sampler == "ddpm"
     t0 = time.perf_counter()
-    scripted = torch.jit.script(ExportedLGD(model.core, steps, samples, ddpm))
+    twin = with_precision(model.core, precision)
+    scripted = script_exported(twin, steps, samples, ddpm)
     extra = {"config.json": json.dumps(cfg.to_dict(), sort_keys=True),
              "export.json": json.dumps({"steps": steps, "samples": samples, "sampler": sampler, "model": name,
-                                        "image_size": cfg.image_size}),
+                                        "image_size": cfg.image_size, "precision": precision}),
              "lgdkit_version.txt": __version__}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -103,15 +212,18 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
         # self-check on the saved bytes, before the artifact replaces anything
         reloaded, _ = load_exported(tmp)
         img = sample_image(max(64, cfg.image_size))
-        worst = 0.0
+        worst = worst_fp32 = 0.0
+        timg = torch.from_numpy(img)
         for seed in (0, 1):
             with torch.no_grad():
-                got = reloaded(torch.from_numpy(img), check_prompt, seed).numpy()
-            want = model.predict(img, check_prompt, samples=samples, steps=steps, seed=seed,
+                got = reloaded(timg, check_prompt, seed).numpy()
+                want = twin.infer(timg, check_prompt, seed, steps, samples, ddpm)[0].numpy()
+            fp32 = model.predict(img, check_prompt, samples=samples, steps=steps, seed=seed,
                                  sampler=sampler).grasps
             if got.shape != want.shape:
                 raise ModelFileError(f"export check failed: artifact returned {got.shape}, eager {want.shape}.")
             worst = max(worst, float(np.abs(got - want).max()))
+            worst_fp32 = max(worst_fp32, float(np.abs(got - fp32).max()))
         if not worst <= tolerance_px:
             raise ModelFileError(f"export check failed: artifact differs from the eager model by {worst:.3g} "
                                  f"(tolerance {tolerance_px}).")
@@ -121,7 +233,8 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
         if os.path.exists(tmp):
             os.unlink(tmp)
     return {"artifact": str(out), "artifact_mb": round(out.stat().st_size / 2**20, 1), "max_abs_diff": worst,
-            "tolerance": tolerance_px, "steps": steps, "samples": samples, "sampler": sampler, "model": name,
+            "tolerance": tolerance_px, "precision": precision, "max_abs_diff_vs_fp32": worst_fp32,
+            "steps": steps, "samples": samples, "sampler": sampler, "model": name,
             "script_and_save_s": round(script_s, 1), "lgdkit_version": __version__}
 
 
@@ -186,9 +299,16 @@ class ExportedPredictor:
         self.module, self.meta = load_exported(path)
         self.model_dir = str(path)
         self._samples = int(self.meta["export"].get("samples", 8))
+        self._prompt_cache: dict = {}
 
     def encode_prompt(self, prompt: str):
-        return prompt  # the artifact encodes the prompt itself
+        """The prompt's encoding by the artifact, kept for the next calls with the same prompt."""
+        if prompt not in self._prompt_cache:
+            if len(self._prompt_cache) >= 64:
+                self._prompt_cache.pop(next(iter(self._prompt_cache)))
+            with torch.no_grad():
+                self._prompt_cache[prompt] = self.module.encode_prompt(prompt)
+        return self._prompt_cache[prompt]
 
     def predict(self, image, prompt: str, samples=None, steps=None, seed=0, top_k=None, sampler=None,
                 prompt_cache=None):
@@ -198,7 +318,11 @@ class ExportedPredictor:
         img = torch.as_tensor(np.ascontiguousarray(image))
         seed = 0 if seed is None else int(seed)
         with torch.no_grad():
-            g, attn = self.module.infer(img, prompt, seed)
+            if hasattr(self.module, "infer_tokens"):  # older exports have infer() only
+                tokens, mask = prompt_cache if prompt_cache is not None else self.encode_prompt(prompt)
+                g, attn = self.module.infer_tokens(img, tokens, mask, seed)
+            else:
+                g, attn = self.module.infer(img, prompt, seed)
             g, attn = g.numpy().astype(np.float32), attn.numpy().astype(np.float32)
         if top_k is not None:
             g = g[:top_k]

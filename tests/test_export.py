@@ -37,6 +37,48 @@ def test_export_reloads_with_torch_alone_and_matches_eager(tiny_ckpt, tmp_path):
     assert pred.attention.shape == (120, 90)
 
 
+@pytest.mark.parametrize("precision", ["bf16", "int8"])
+def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32(precision, tiny_ckpt, tmp_path):
+    rep = export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=3, samples=4, precision=precision)
+    assert rep["precision"] == precision and rep["max_abs_diff"] <= rep["tolerance"] == 1.0
+    module, meta = load_exported(tmp_path / "lgd.ts")
+    assert meta["export"]["precision"] == precision
+    graph = str(module.infer_tokens.graph)
+    consts = module.infer_tokens.code_with_constants[1].values()
+    if precision == "int8":
+        assert "quantized::linear_dynamic" in graph
+    else:
+        assert any(isinstance(c, torch.Tensor) and c.dtype == torch.bfloat16 for c in consts)
+    assert rep["max_abs_diff_vs_fp32"] > 0  # the precision changed the arithmetic, not only the label
+
+
+def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_prompt_once(tiny_ckpt, tmp_path):
+    export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=2, samples=3)
+    module, _ = load_exported(tmp_path / "lgd.ts")
+    assert not list(module.named_parameters())  # frozen: the weights are constants of the graph
+    img = torch.from_numpy(sample_image(64))
+    tokens, mask = module.encode_prompt("grasp the mug")
+    g, attn = module.infer_tokens(img, tokens, mask, 4)
+    g2, attn2 = module.infer(img, "grasp the mug", 4)
+    assert torch.equal(g, g2) and torch.equal(attn, attn2)
+    pred = load_model(str(tmp_path / "lgd.ts"))
+    calls = []
+    real = pred.module
+    pred.module = type("Spy", (), {"encode_prompt": lambda self, p: calls.append(p) or real.encode_prompt(p),
+                                   "infer_tokens": lambda self, *a: real.infer_tokens(*a)})()
+    for seed in range(3):
+        np.testing.assert_array_equal(pred.predict(img.numpy(), "grasp the mug", seed=4).grasps, g.numpy())
+    assert calls == ["grasp the mug"]
+
+
+def test_unknown_precision_is_a_user_error(tiny_ckpt, tmp_path):
+    from lgdkit.errors import InputError
+
+    with pytest.raises(InputError, match="unknown precision"):
+        export_model(str(tiny_ckpt), tmp_path / "lgd.ts", precision="fp16")
+    assert not (tmp_path / "lgd.ts").exists()
+
+
 def test_foreign_and_corrupt_ts_files_are_refused(tmp_path):
     class Other(torch.nn.Module):
         def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -93,11 +135,21 @@ def test_detect_refuses_bad_model_files_with_one_line(kind, tiny_ckpt, tmp_path,
 def test_bench_latency_reports_every_figure(tiny_ckpt):
     from lgdkit.bench import bench_latency
 
-    r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm=True, ddpm_runs=1)
+    r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm=True, ddpm_runs=1, threads=1,
+                      sweep_samples=(3,), sweep_threads=(2,))
     for k in ("eager_p50_ms", "eager_uncached_p50_ms", "torchscript_p50_ms", "ddim_steps", "ddim_p50_ms",
               "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
         assert r[k] > 0, k
     assert r["ddpm1000_p50_ms"] > r["ddim_p50_ms"] and r["export_max_abs_diff"] <= 1e-2
+    # every stage's FLOPs and achieved rate, against a peak probed in the same run
+    assert r["peak_gflops_per_s"]["fp32"] > 0
+    for stage in ("vision_encoder", "fusion", "sampling", "text_encoder"):
+        assert r["stage_gflop"][stage] > 0 and r["stage_gflops_per_s"][stage] > 0, stage
+    # fp32 at K = 2 and 3, bf16 and int8 at K = 2; each at 1 and 2 threads, prompt per call and cached
+    cells = {(v["precision"], v["samples"], v["threads"], v["prompt"]) for v in r["torchscript_variants"]}
+    assert cells == {(p, k, t, how) for p, k in [("fp32", 2), ("fp32", 3), ("bf16", 2), ("int8", 2)]
+                     for t in (1, 2) for how in ("prompt each call", "cached prompt")}
+    assert r["best_threads"] in (1, 2) and {e["precision"] for e in r["exports"]} == {"fp32", "bf16", "int8"}
 
 
 def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, monkeypatch):
@@ -115,12 +167,14 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
     logging.getLogger("lgdkit.bench").addHandler(handler)
     logging.getLogger("lgdkit.bench").setLevel(logging.INFO)
     try:
-        r = bench.bench_latency(str(tiny_ckpt), steps=2, samples=2)
+        r = bench.bench_latency(str(tiny_ckpt), steps=2, samples=2, threads=1, precisions=("fp32",),
+                                sweep_samples=(), sweep_threads=(1,))
     finally:
         logging.getLogger("lgdkit.bench").removeHandler(handler)
     assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None
     assert not any("DDPM" in m for m in logs)
-    assert len(ticks) == 7 * (5 + 1) + 5  # 7 figures of runs + warmup calls, and the stream
+    # 6 eager figures and the export's 2 (prompt per call, cached) of runs + warmup calls, and the stream
+    assert len(ticks) == 8 * (5 + 1) + 5
     assert any("stream" in m for m in logs) and any("eager" in m for m in logs)
 
 

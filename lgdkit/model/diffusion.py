@@ -57,6 +57,9 @@ class GaussianDiffusion(nn.Module):
         self.T = T
         self.clip = clip
         self.register_buffer("alpha_bar", cosine_alpha_bar(T), persistent=False)
+        # the same values as plain floats, for the samplers' constants (no tensor work, nothing data-dependent
+        # for torch.export to guard on)
+        self.alpha_bar_values: list[float] = self.alpha_bar.tolist()
 
     def ab(self, t: torch.Tensor) -> torch.Tensor:
         """ᾱ_t for integer timesteps t [B] (1..T) -> [B, 1]."""
@@ -86,23 +89,23 @@ class GaussianDiffusion(nn.Module):
         1e-4) (the local-feature rescaling), then (c0, ct, σ) with x_prev = c0·x̂0 + ct·x_t + σ·noise, which is
         :meth:`ddim_step` (σ = 0, the next of ``ts`` as t_prev) or :meth:`ddpm_step` rearranged."""
         rows: list[list[float]] = []
-        ab = self.alpha_bar.double()
+        ab = self.alpha_bar_values
         for i in range(len(ts)):
             t = ts[i]
             ab_t = ab[t - 1]
             t_prev = t - 1 if ddpm else (ts[i + 1] if i + 1 < len(ts) else 0)
-            ab_prev = ab[t_prev - 1] if t_prev > 0 else torch.ones((), dtype=ab.dtype, device=ab.device)
-            inv = 1.0 / float(ab_t.sqrt().clamp(min=1e-4))
+            ab_prev = ab[t_prev - 1] if t_prev > 0 else 1.0
+            inv = 1.0 / max(math.sqrt(ab_t), 1e-4)
             if ddpm:
                 beta_t = 1 - ab_t / ab_prev
-                c0 = ab_prev.sqrt() * beta_t / (1 - ab_t)
-                ct = (1 - beta_t).sqrt() * (1 - ab_prev) / (1 - ab_t)
-                sigma = (beta_t * (1 - ab_prev) / (1 - ab_t)).sqrt() if t > 1 else torch.zeros_like(ab_t)
-                rows.append([inv, float(c0), float(ct), float(sigma)])
+                c0 = math.sqrt(ab_prev) * beta_t / (1 - ab_t)
+                ct = math.sqrt(1 - beta_t) * (1 - ab_prev) / (1 - ab_t)
+                sigma = math.sqrt(beta_t * (1 - ab_prev) / (1 - ab_t)) if t > 1 else 0.0
+                rows.append([inv, c0, ct, sigma])
             else:
                 # eps = (x_t - sqrt(ᾱ_t) x̂0) / sqrt(1 - ᾱ_t); x_prev = sqrt(ᾱ_prev) x̂0 + sqrt(1 - ᾱ_prev) eps
-                r = (1 - ab_prev).sqrt() / (1 - ab_t).clamp(min=1e-12).sqrt()
-                rows.append([inv, float(ab_prev.sqrt() - r * ab_t.sqrt()), float(r), 0.0])
+                r = math.sqrt(1 - ab_prev) / math.sqrt(max(1 - ab_t, 1e-12))
+                rows.append([inv, math.sqrt(ab_prev) - r * math.sqrt(ab_t), r, 0.0])
         return rows
 
     def ddim_step(self, x_t: torch.Tensor, x0_hat: torch.Tensor, t: int, t_prev: int) -> torch.Tensor:

@@ -66,7 +66,7 @@ def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_pro
     real = pred.module
     pred.module = type("Spy", (), {"encode_prompt": lambda self, p: calls.append(p) or real.encode_prompt(p),
                                    "infer_tokens": lambda self, *a: real.infer_tokens(*a)})()
-    for seed in range(3):
+    for _ in range(3):
         np.testing.assert_array_equal(pred.predict(img.numpy(), "grasp the mug", seed=4).grasps, g.numpy())
     assert calls == ["grasp the mug"]
 

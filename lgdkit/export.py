@@ -302,7 +302,10 @@ class ExportedPredictor:
         self._prompt_cache: dict = {}
 
     def encode_prompt(self, prompt: str):
-        """The prompt's encoding by the artifact, kept for the next calls with the same prompt."""
+        """The prompt's encoding by the artifact, kept for the next calls with the same prompt (older exports,
+        without ``encode_prompt``, encode it in every call: the prompt itself is returned)."""
+        if not hasattr(self.module, "infer_tokens"):
+            return prompt
         if prompt not in self._prompt_cache:
             if len(self._prompt_cache) >= 64:
                 self._prompt_cache.pop(next(iter(self._prompt_cache)))
@@ -319,7 +322,7 @@ class ExportedPredictor:
         seed = 0 if seed is None else int(seed)
         with torch.no_grad():
             if hasattr(self.module, "infer_tokens"):  # older exports have infer() only
-                tokens, mask = prompt_cache if prompt_cache is not None else self.encode_prompt(prompt)
+                tokens, mask = prompt_cache if isinstance(prompt_cache, tuple) else self.encode_prompt(prompt)
                 g, attn = self.module.infer_tokens(img, tokens, mask, seed)
             else:
                 g, attn = self.module.infer(img, prompt, seed)

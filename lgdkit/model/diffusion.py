@@ -74,7 +74,9 @@ class GaussianDiffusion(nn.Module):
         steps = max(1, min(steps, self.T))
         out: list[int] = []
         for i in range(steps):
-            t = int(round(self.T - i * (self.T - 1) / max(steps - 1, 1))) if steps > 1 else self.T
+            # explicit floats: a frozen graph constant-folds the int operands otherwise and then fails on round()
+            t = int(round(float(self.T) - float(i) * float(self.T - 1) / float(max(steps - 1, 1)))) \
+                if steps > 1 else self.T
             out.append(max(1, min(self.T, t)))
         return out
 

@@ -57,6 +57,9 @@ class GaussianDiffusion(nn.Module):
         self.T = T
         self.clip = clip
         self.register_buffer("alpha_bar", cosine_alpha_bar(T), persistent=False)
+        # the same values as plain floats, for the samplers' constants (no tensor work, nothing data-dependent
+        # for torch.export to guard on)
+        self.alpha_bar_values: list[float] = self.alpha_bar.tolist()
 
     def ab(self, t: torch.Tensor) -> torch.Tensor:
         """ᾱ_t for integer timesteps t [B] (1..T) -> [B, 1]."""
@@ -71,7 +74,9 @@ class GaussianDiffusion(nn.Module):
         steps = max(1, min(steps, self.T))
         out: list[int] = []
         for i in range(steps):
-            t = int(round(self.T - i * (self.T - 1) / max(steps - 1, 1))) if steps > 1 else self.T
+            # explicit floats: a frozen graph constant-folds the int operands otherwise and then fails on round()
+            t = int(round(float(self.T) - float(i) * float(self.T - 1) / float(max(steps - 1, 1)))) \
+                if steps > 1 else self.T
             out.append(max(1, min(self.T, t)))
         return out
 
@@ -80,6 +85,30 @@ class GaussianDiffusion(nn.Module):
         if t <= 0:
             return torch.ones((), dtype=self.alpha_bar.dtype, device=self.alpha_bar.device)
         return self.alpha_bar[t - 1]
+
+    def coefficients(self, ts: list[int], ddpm: bool) -> list[list[float]]:
+        """The samplers' per-step constants [len(ts), 4] for timesteps ``ts`` (T down to 1): 1 / max(sqrt(ᾱ_t),
+        1e-4) (the local-feature rescaling), then (c0, ct, σ) with x_prev = c0·x̂0 + ct·x_t + σ·noise, which is
+        :meth:`ddim_step` (σ = 0, the next of ``ts`` as t_prev) or :meth:`ddpm_step` rearranged."""
+        rows: list[list[float]] = []
+        ab = self.alpha_bar_values
+        for i in range(len(ts)):
+            t = ts[i]
+            ab_t = ab[t - 1]
+            t_prev = t - 1 if ddpm else (ts[i + 1] if i + 1 < len(ts) else 0)
+            ab_prev = ab[t_prev - 1] if t_prev > 0 else 1.0
+            inv = 1.0 / max(math.sqrt(ab_t), 1e-4)
+            if ddpm:
+                beta_t = 1 - ab_t / ab_prev
+                c0 = math.sqrt(ab_prev) * beta_t / (1 - ab_t)
+                ct = math.sqrt(1 - beta_t) * (1 - ab_prev) / (1 - ab_t)
+                sigma = math.sqrt(beta_t * (1 - ab_prev) / (1 - ab_t)) if t > 1 else 0.0
+                rows.append([inv, c0, ct, sigma])
+            else:
+                # eps = (x_t - sqrt(ᾱ_t) x̂0) / sqrt(1 - ᾱ_t); x_prev = sqrt(ᾱ_prev) x̂0 + sqrt(1 - ᾱ_prev) eps
+                r = math.sqrt(1 - ab_prev) / math.sqrt(max(1 - ab_t, 1e-12))
+                rows.append([inv, math.sqrt(ab_prev) - r * math.sqrt(ab_t), r, 0.0])
+        return rows
 
     def ddim_step(self, x_t: torch.Tensor, x0_hat: torch.Tensor, t: int, t_prev: int) -> torch.Tensor:
         """Deterministic DDIM (eta = 0) from t to t_prev (< t; 0 = the end) given the predicted x0."""

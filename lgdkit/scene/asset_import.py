@@ -334,7 +334,7 @@ def _safe_id(text: str) -> str:
 
 
 def _sh3d_items(root: Path):
-    """(catalogue name, licence text, item dict, extract dir) for each usable item of every .sh3f below root."""
+    """(catalogue path, licence text, item dict) for each usable item of every .sh3f below root."""
     for cat in sorted(root.rglob("*.sh3f")):
         with zipfile.ZipFile(cat) as z:
             names = z.namelist()
@@ -357,7 +357,7 @@ def _sh3d_items(root: Path):
                     continue
                 if size_cm.max() / 100.0 > MAX_SIZE_M or size_cm.min() <= 0:
                     continue
-                yield cat, licence, it, z
+                yield cat, licence, it
 
 
 def _import_surfaces(root: Path, out: Path) -> dict:
@@ -436,7 +436,7 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
     sh3d_extract = tmp / "_src"
     for source, job in jobs:
         if source == "sweethome3d":
-            cat_file, licence, it, z = job
+            cat_file, licence, it = job
             lic_name = f"sweethome3d-{cat_file.stem}"
             lic_path = tmp / "LICENSES" / f"{lic_name}.txt"
             if not lic_path.exists():

@@ -53,7 +53,7 @@ def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, 
         b = prep.batch(idx)
         prompts_tokens, mask = b["text_tokens"].to(model.device), b["text_mask"].to(model.device)
         with torch.no_grad():
-            patches = b["patches"].to(model.device) if "patches" in b else model.image_features(b["image"])
+            patches = model.batch_features(b)
             x0, scores, _ = model.core.sample(patches, prompts_tokens, mask, seed + start, steps, samples, ddpm)
             g = model.core.codec.decode(x0)
             best = scores.argmax(dim=1)

@@ -37,11 +37,13 @@ class Prepared:
     grasp_mask: torch.Tensor  # bool [N, G]
     gt_all: list  # per sample: float32 [n, 5] every GT grasp, model-input pixels
     letterbox: np.ndarray  # float [I, 3]: scale, pad_x, pad_y of each image
-    features: np.ndarray | None  # float16 [I, C, g, g] (memmap) when the backbone is frozen
+    features: np.ndarray | None  # float16 [I, C, g, g] (memmap) when the backbone is frozen, its frozen prefix's
+    # output [I, Cp, g', g'] when partially frozen (``prefix``)
     images: torch.Tensor | None  # uint8 [I, 3, S, S] otherwise
     prompt_tokens: torch.Tensor  # float16 [P, L, Dt]
     prompt_mask: torch.Tensor  # bool [P, L]
     prompts: list = field(default_factory=list)
+    prefix: bool = False  # ``features`` holds the backbone prefix's output (vision_freeze=partial)
 
     def __len__(self) -> int:
         return len(self.image_index)
@@ -51,7 +53,8 @@ class Prepared:
         img = self.image_index[idx]
         out = {"grasps": self.grasps[idx], "grasp_mask": self.grasp_mask[idx]}
         if self.features is not None:
-            out["patches"] = torch.from_numpy(np.ascontiguousarray(self.features[img])).float()
+            out["prefix" if self.prefix else "patches"] = torch.from_numpy(
+                np.ascontiguousarray(self.features[img])).float()
         else:
             out["image"] = self.images[torch.as_tensor(img)]
         p = torch.as_tensor(self.prompt_index[idx])
@@ -66,7 +69,7 @@ def _encoder_settings(model) -> list:
     cfg = model.cfg
     settings = [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
     # settings added later join the key only when set, so the caches written before them keep their keys
-    return settings + (["fine"] if cfg.vision_fine else [])
+    return settings + (["fine"] if cfg.vision_fine else []) + (["partial"] if cfg.vision_freeze == "partial" else [])
 
 
 def _image_ids(image_paths: list) -> list:
@@ -152,8 +155,10 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
     puniq: dict = {}
     prompt_index = np.array([puniq.setdefault(p, len(puniq)) for p in prompts_all], dtype=np.int64)
 
-    # letterbox parameters come from the image sizes alone
-    frozen = model.cfg.vision_freeze == "all"
+    # letterbox parameters come from the image sizes alone. A frozen backbone's features are cached; of a
+    # partially frozen one, the output of its frozen prefix (the trained rest runs in LGD.batch_features).
+    frozen = model.cfg.vision_freeze in ("all", "partial")
+    encode = model.image_prefix if model.cfg.vision_freeze == "partial" else model.core.encode_image
     features = images = None
     S = model.cfg.image_size
     lb = np.zeros((len(image_paths), 3), dtype=np.float64)
@@ -217,7 +222,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
             x = torch.stack(batch)
             if frozen:
                 with torch.no_grad():
-                    f = model.core.encode_image(x.to(model.device)).cpu().numpy().astype(np.float16)
+                    f = encode(x.to(model.device)).cpu().numpy().astype(np.float16)
                 out_rows(f.shape[1:])[chunk] = f
             else:
                 imgs.append(x)
@@ -267,7 +272,7 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
         grasps[i, : len(g)] = torch.from_numpy(g)
         gmask[i, : len(g)] = True
     return Prepared(image_index, prompt_index, grasps, gmask, gt_all, lb, features, images, prompt_tokens,
-                    prompt_mask, plist)
+                    prompt_mask, plist, prefix=model.cfg.vision_freeze == "partial")
 
 
 def _encode_prompts(model, plist: list, show_progress: bool) -> tuple[torch.Tensor, torch.Tensor]:

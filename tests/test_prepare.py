@@ -113,3 +113,39 @@ def test_cache_root_defaults(monkeypatch, tmp_path):
     assert cache_root() == tmp_path / "xdg" / "lgdkit"
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert cache_root() == Path.home() / ".cache" / "lgdkit"
+
+
+def test_partially_frozen_backbone_caches_its_frozen_prefix_and_trains_the_rest(tmp_path):
+    """vision_freeze=partial (issue 15): prepare caches the frozen prefix's output (not the features, not the
+    images), under a key of its own; a batch runs the trained suffix with gradients and gives the same
+    features as the whole backbone on the image."""
+    from lgdkit.model.config import LGDConfig
+
+    torch.manual_seed(0)
+    reader = open_dataset(make_blocks_dataset(tmp_path / "data", scenes=3))
+    cfg = make_config("tiny")
+    partial = LGD(LGDConfig(**{**cfg.__dict__, "vision_freeze": "partial"})).eval()
+    frozen = LGD(cfg).eval()
+    cache = tmp_path / "cache"
+    prep = prepare(reader, partial, cache_dir=cache, show_progress=False)
+    assert prep.prefix and prep.images is None
+    assert prep.features.shape[1] == partial.core.vision.backbone.prefix_channels
+    prepare(reader, frozen, cache_dir=cache, show_progress=False)
+    assert len(list(cache.glob("features_*.paths.json"))) == 2  # one cache each: the keys differ
+
+    batch = prep.batch(np.arange(2))
+    assert "prefix" in batch and "patches" not in batch
+    from lgdkit.imageio import read_image
+
+    images = torch.stack([partial.core.letterbox(torch.from_numpy(read_image(reader[i].image)))[0][0]
+                          for i in range(2)])
+    with torch.no_grad():
+        want = partial.core.encode_image(images)
+    got = partial.batch_features(batch)
+    assert torch.allclose(got, want, atol=2e-2)  # the cache is float16
+    partial.train()
+    loss, _ = partial.training_loss(batch)
+    loss.backward()
+    early, late = partial.core.vision.backbone.trainable_groups()
+    assert all(p.grad is not None for m in late for p in m.parameters())
+    assert all(p.grad is None for m in early for p in m.parameters())

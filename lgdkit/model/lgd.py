@@ -638,6 +638,24 @@ class LGD(nn.Module):
                 return self.core.encode_image(images)
         return self.core.encode_image(images)
 
+    def image_prefix(self, images: Tensor) -> Tensor:
+        """uint8 [B, 3, S, S] -> the output of the backbone's ``prefix`` (the part ``vision_freeze=partial``
+        keeps frozen), no gradient: what ``lgdkit.prepare`` caches for a partially frozen backbone."""
+        vision = self.core.vision
+        with torch.no_grad():
+            return vision.backbone.prefix(vision.preprocess(images))
+
+    def batch_features(self, batch: dict) -> Tensor:
+        """A batch's image features ``[B, C, gh, gw]`` from whichever it holds: ``patches`` (cached features of
+        a frozen backbone), ``prefix`` (the cached frozen prefix of a partially frozen one: the trained rest of
+        the backbone runs here, with gradients) or ``image`` (uint8 [B, 3, S, S])."""
+        dev = self.device
+        if "patches" in batch:
+            return batch["patches"].to(dev).float()
+        if "prefix" in batch:
+            return self.core.vision.backbone.suffix(batch["prefix"].to(dev).float())
+        return self.image_features(batch["image"].to(dev))
+
     def forward(self, batch: dict) -> Tuple[Tensor, dict]:
         """= ``training_loss``, or ``score_loss`` when ``self.stage == "scorer"`` (so that
         DistributedDataParallel can wrap the model)."""
@@ -647,8 +665,7 @@ class LGD(nn.Module):
 
     def _inputs(self, batch: dict) -> Tuple[Tensor, Tensor, Tensor]:
         dev = self.device
-        patches = batch["patches"].to(dev).float() if "patches" in batch else self.image_features(
-            batch["image"].to(dev))
+        patches = self.batch_features(batch)
         if "text_tokens" in batch:
             tokens, mask = batch["text_tokens"].to(dev).float(), batch["text_mask"].to(dev)
         else:
@@ -692,7 +709,8 @@ class LGD(nn.Module):
     # -- the training contract --
     def training_loss(self, batch: dict) -> Tuple[Tensor, dict]:
         """batch: ``grasps`` float [B, G, 5] (model-input pixels), ``grasp_mask`` bool [B, G], and either
-        ``patches`` [B, C, gh, gw] (cached features) or ``image`` uint8 [B, 3, S, S], and either
+        ``patches`` [B, C, gh, gw] (cached features), ``prefix`` (``batch_features``) or ``image`` uint8
+        [B, 3, S, S], and either
         ``text_tokens`` [B, L, Dt] + ``text_mask`` [B, L] or ``prompt`` list[str].
 
         L = L_diffusion (MSE on x0) + λ·L_contrastive (the paper's hinge, at t = T or at the sampled t), plus

@@ -129,6 +129,8 @@ class EfficientNetLite0Features(nn.Module):
     fine: bool
     stride8_index: int
     stride16_index: int
+    prefix_blocks: int
+    prefix_channels: int
     out_channels: int
 
     def __init__(self, multi_scale: bool = True, fine: bool = False):
@@ -153,34 +155,57 @@ class EfficientNetLite0Features(nn.Module):
                 self.stride16_index = len(blocks) - 1
         self._blocks = nn.ModuleList(blocks)
         self.out_channels = (112 + 320 if multi_scale else 112) + (4 * 40 if fine else 0)
+        self.prefix_blocks = sum(s[0] for s in _LITE0_STAGES[:4])  # to the 80-channel stage, stride 16
+        self.prefix_channels = 80 + (4 * 40 if fine else 0)
 
     def forward(self, x: Tensor) -> Tensor:
+        return self.suffix(self.prefix(x))
+
+    @torch.jit.export
+    def prefix(self, x: Tensor) -> Tensor:
+        """The part ``freeze="partial"`` keeps frozen: stem and blocks up to the stride-16 stage's input
+        (80 ch on the stride-16 grid), with the stride-8 stage folded onto that grid when ``fine``
+        (``[B, prefix_channels, gh, gw]``). ``forward(x) == suffix(prefix(x))``; a frozen prefix's output can
+        be cached like a frozen backbone's features."""
         x = F.relu6(self._bn0(self._conv_stem(x)))
         stride8 = x
+        for i, block in enumerate(self._blocks):
+            if i < self.prefix_blocks:
+                x = block(x)
+                if i == self.stride8_index:
+                    stride8 = x
+        if not self.fine:
+            return x
+        gh, gw = x.shape[-2], x.shape[-1]
+        # SAME padding: the stride-8 map is ceil(H/8) tall, so pad it to exactly twice the grid first
+        stride8 = F.pad(stride8, [0, 2 * gw - stride8.shape[-1], 0, 2 * gh - stride8.shape[-2]])
+        return torch.cat([x, F.pixel_unshuffle(stride8, 2)], dim=1)
+
+    @torch.jit.export
+    def suffix(self, y: Tensor) -> Tensor:
+        """``prefix``'s output -> the features (the blocks ``freeze="partial"`` trains)."""
+        x = y[:, :80]
         stride16 = x
         for i, block in enumerate(self._blocks):
-            x = block(x)
-            if i == self.stride8_index:
-                stride8 = x
-            if i == self.stride16_index:
-                stride16 = x
+            if i >= self.prefix_blocks:
+                x = block(x)
+                if i == self.stride16_index:
+                    stride16 = x
         gh, gw = stride16.shape[-2], stride16.shape[-1]
         out = [stride16]
         if self.multi_scale:
             out.append(F.interpolate(x, size=(gh, gw), mode="bilinear", align_corners=False))
         if self.fine:
-            # SAME padding: the stride-8 map is ceil(H/8) tall, so pad it to exactly twice the grid first
-            stride8 = F.pad(stride8, [0, 2 * gw - stride8.shape[-1], 0, 2 * gh - stride8.shape[-2]])
-            out.append(F.pixel_unshuffle(stride8, 2))
+            out.append(y[:, 80:])
         return torch.cat(out, dim=1)
 
     def trainable_groups(self) -> Tuple[List[nn.Module], List[nn.Module]]:
-        """(early modules, late modules) for ``freeze="partial"``: up to stride 8 frozen, the rest trained."""
+        """(early modules, late modules) for ``freeze="partial"``: ``prefix``'s modules frozen (to the stride-16
+        grid's first stage), the rest trained."""
         early: List[nn.Module] = [self._conv_stem, self._bn0]
         late: List[nn.Module] = []
-        stride8_end = sum(s[0] for s in _LITE0_STAGES[:4])
         for i, block in enumerate(self._blocks):
-            (early if i < stride8_end else late).append(block)
+            (early if i < self.prefix_blocks else late).append(block)
         return early, late
 
 
@@ -230,6 +255,7 @@ class ResNet50Features(nn.Module):
     """ResNet-50 up to ``layer3``: stride 16, 1024 channels (``layer4`` and ``fc`` are not built)."""
 
     out_channels: int
+    prefix_channels: int
 
     def __init__(self):
         super().__init__()
@@ -240,6 +266,7 @@ class ResNet50Features(nn.Module):
         self.layer2 = self._layer(256, 128, 4, 2)
         self.layer3 = self._layer(512, 256, 6, 2)
         self.out_channels = 1024
+        self.prefix_channels = 512
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -253,8 +280,17 @@ class ResNet50Features(nn.Module):
         return nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
+        return self.suffix(self.prefix(x))
+
+    @torch.jit.export
+    def prefix(self, x: Tensor) -> Tensor:
+        """Stem to ``layer2`` (frozen under ``freeze="partial"``), stride 8, 512 channels."""
         x = self.maxpool(F.relu(self.bn1(self.conv1(x))))
-        return self.layer3(self.layer2(self.layer1(x)))
+        return self.layer2(self.layer1(x))
+
+    @torch.jit.export
+    def suffix(self, y: Tensor) -> Tensor:
+        return self.layer3(y)
 
     def trainable_groups(self) -> Tuple[List[nn.Module], List[nn.Module]]:
         """(early, late) for ``freeze="partial"``: stem to ``layer2`` frozen, ``layer3`` trained."""
@@ -268,6 +304,7 @@ class TinyCNN(nn.Module):
     """Four 3x3 stride-2 conv + BN + ReLU layers (3 -> 16 -> 32 -> 64 -> 64): stride 16, C = 64."""
 
     out_channels: int
+    prefix_channels: int
 
     def __init__(self):
         super().__init__()
@@ -279,9 +316,19 @@ class TinyCNN(nn.Module):
             ]
         )
         self.out_channels = widths[-1]
+        self.prefix_channels = widths[2]
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.layers(x)
+        return self.suffix(self.prefix(x))
+
+    @torch.jit.export
+    def prefix(self, x: Tensor) -> Tensor:
+        """The first two layers (frozen under ``freeze="partial"``)."""
+        return self.layers[1](self.layers[0](x))
+
+    @torch.jit.export
+    def suffix(self, y: Tensor) -> Tensor:
+        return self.layers[3](self.layers[2](y))
 
     def trainable_groups(self) -> Tuple[List[nn.Module], List[nn.Module]]:
         """(early, late) for ``freeze="partial"``: the first two layers frozen."""

@@ -416,31 +416,17 @@ def cv2_warp_matrix(M) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Letterbox: any image -> dst_size x dst_size with the aspect ratio kept and padding
+# Letterbox: the grasp mapping of the model's letterbox (the image side is ``lgdkit.model.letterbox``)
 
 
 class Letterbox(NamedTuple):
-    """``x_dst = scale * x_src + pad_x`` (same for y); ``new_hw`` = resized image size before padding."""
+    """``x_dst = scale * x_src + pad_x`` (same for y); ``new_hw`` = resized image size before padding (the
+    parameters ``lgdkit.model.letterbox.letterbox_fit`` gives)."""
 
     scale: float
     pad_x: int
     pad_y: int
     new_hw: tuple[int, int]
-
-
-def letterbox_params(src_hw: tuple[int, int], dst_size: int) -> Letterbox:
-    """Scale and padding that fit an ``(H, W)`` image into a ``dst_size`` square, centred.
-
-    The image is resized to ``new_hw = round(H * scale), round(W * scale)``; the rounding of the shorter side
-    shifts its far edge by at most half a pixel, the only error in the grasp mapping.
-    """
-    h, w = (int(v) for v in src_hw)
-    if h <= 0 or w <= 0 or dst_size <= 0:
-        raise InputError(f"Cannot letterbox an image of size {h}x{w} into {dst_size} pixels.")
-    scale = dst_size / max(h, w)
-    new_h = min(dst_size, max(1, int(round(h * scale))))
-    new_w = min(dst_size, max(1, int(round(w * scale))))
-    return Letterbox(scale, (dst_size - new_w) // 2, (dst_size - new_h) // 2, (new_h, new_w))
 
 
 def letterbox_matrix(params: Letterbox) -> np.ndarray:
@@ -458,24 +444,6 @@ def grasps_from_letterbox(grasps, params: Letterbox) -> np.ndarray:
     """Grasps in the letterboxed square -> source-image grasps."""
     s = params.scale
     return transform_grasps(grasps, np.array([[1 / s, 0.0, -params.pad_x / s], [0.0, 1 / s, -params.pad_y / s]]))
-
-
-def letterbox_image(image: np.ndarray, dst_size: int, pad_value: int = 0) -> tuple[np.ndarray, Letterbox]:
-    """Resize ``image [H, W, ...]`` into a ``dst_size`` square (aspect kept) and pad; returns (image, params).
-
-    Uses ``cv2.INTER_AREA`` when shrinking and ``cv2.INTER_LINEAR`` when enlarging.
-    """
-    import cv2
-
-    params = letterbox_params(image.shape[:2], dst_size)
-    new_h, new_w = params.new_hw
-    interp = cv2.INTER_AREA if params.scale < 1 else cv2.INTER_LINEAR
-    resized = cv2.resize(np.ascontiguousarray(image), (new_w, new_h), interpolation=interp)
-    if resized.ndim < image.ndim:  # cv2 drops a trailing channel axis of size 1
-        resized = resized[..., None]
-    out = np.full((dst_size, dst_size) + image.shape[2:], pad_value, dtype=image.dtype)
-    out[params.pad_y : params.pad_y + new_h, params.pad_x : params.pad_x + new_w] = resized
-    return out, params
 
 
 # ----------------------------------------------------------------------------------------------------------

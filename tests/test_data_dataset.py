@@ -8,6 +8,8 @@ import torch
 from lgdkit.data.dataset import Augment, GraspDataset, collate_samples, colour_jitter
 from lgdkit.data.sample import Sample, SampleReader, Target
 from lgdkit.geometry import grasp_corners
+from lgdkit.imageio import read_image
+from lgdkit.model.letterbox import PAD_VALUE, letterbox
 
 GRASPS = np.array([[60.0, 50.0, 50.0, 14.0, 0.4], [125.0, 90.0, 30.0, 10.0, -1.0], [30.0, 100.0, 24.0, 8.0, 1.3]],
                   np.float32)
@@ -57,11 +59,12 @@ def check_consistent(item):
         u = np.array([math.cos(t), -math.sin(t)])
         n = np.array([math.sin(t), math.cos(t)])
         c = np.array([x, y])
-        assert 0 <= x < S and 0 <= y < S and img[int(y), int(x)].any(), "a grasp centre left the picture"
+        on_picture = (img[int(y), int(x)] != PAD_VALUE).any()
+        assert 0 <= x < S and 0 <= y < S and on_picture, "a grasp centre left the picture"
         for p in (c, c + 0.35 * w * u, c - 0.35 * w * u):
             px = (int(p[1]), int(p[0]))
-            # a zoom may cut a rectangle: check only points inside the picture (padding is exactly 0)
-            if 0 <= p[0] < S and 0 <= p[1] < S and img[px].any():
+            # a zoom may cut a rectangle: check only points inside the picture (padding is exactly PAD_VALUE)
+            if 0 <= p[0] < S and 0 <= p[1] < S and (img[px] != PAD_VALUE).any():
                 assert mask[px], (p, (x, y, w, h, t))
                 assert img[px].mean() > 120
         for p in (c + (h / 2 + 2.5) * n, c - (h / 2 + 2.5) * n):
@@ -76,7 +79,11 @@ def test_letterbox_without_augmentation(tmp_path):
     assert item["grasps"].shape == (4, 5) and item["grasp_mask"].tolist() == [True, True, True, False]
     # 160 x 120 -> 96 x 72, padded by 12 rows top and bottom
     np.testing.assert_allclose(item["grasps"][0].numpy(), [36.0, 42.0, 30.0, 8.4, 0.4], atol=1e-4)
-    assert item["image"][:, :12].sum() == 0 and item["image"][:, -12:].sum() == 0
+    assert (item["image"][:, :12] == PAD_VALUE).all() and (item["image"][:, -12:] == PAD_VALUE).all()
+    # the model's own letterbox, pixel for pixel (what train, predict and export feed the model)
+    model_input = letterbox(torch.from_numpy(read_image(ds.reader.path)), 96)[0][0]
+    assert torch.equal(item["image"], model_input)
+    assert not item["target_mask"][:12].any() and item["target_mask"][12:-12].any()
     assert item["prompt"] == "prompt 0" and item["split"] == "base" and item["has_target_mask"]
     check_consistent(item)
 

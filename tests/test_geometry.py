@@ -168,8 +168,6 @@ def test_bad_shapes_raise_input_error():
         geo.transform_grasps(np.zeros((1, 5)), np.eye(2))
     with pytest.raises(InputError):
         geo.from_grasp_anything(np.zeros((2, 5)))
-    with pytest.raises(InputError):
-        geo.letterbox_params((0, 10), 224)
 
 
 def test_empty_inputs():
@@ -410,9 +408,16 @@ def test_crop_matches_cropped_image():
 # ---------------------------------------------------------------------------------------------- letterbox
 
 
+def _letterbox_params(hw, S):
+    from lgdkit.model.letterbox import letterbox_fit
+
+    scale, nh, nw, pad_x, pad_y = letterbox_fit(hw[0], hw[1], S)
+    return geo.Letterbox(scale, pad_x, pad_y, (nh, nw))
+
+
 @pytest.mark.parametrize("hw", [(480, 640), (640, 480), (224, 224), (100, 37)])
 def test_letterbox_params_and_round_trip(hw):
-    p = geo.letterbox_params(hw, 224)
+    p = _letterbox_params(hw, 224)
     assert max(p.new_hw) == 224
     assert p.pad_x * 2 + p.new_hw[1] in (224, 223) and p.pad_y * 2 + p.new_hw[0] in (224, 223)
     assert p.scale == pytest.approx(224 / max(hw))
@@ -425,15 +430,24 @@ def test_letterbox_params_and_round_trip(hw):
     np.testing.assert_allclose(mapped[1, :2], [p.pad_x + p.new_hw[1], p.pad_y + p.new_hw[0]], atol=0.51)
 
 
-def test_letterbox_image_matches_grasps():
+def test_model_letterbox_image_matches_grasps():
+    """The model's letterbox (the one image letterbox) and geometry's grasp mapping agree."""
+    import torch
+
+    from lgdkit.model.letterbox import PAD_VALUE, letterbox
+
     g = np.array([300.0, 200.0, 120, 40, 0.5])
     img = np.round(render(g, (480, 640)) * 255).astype(np.uint8)[..., None].repeat(3, axis=2)
-    out, p = geo.letterbox_image(img, 224)
+    out, scale, pad_x, pad_y = letterbox(torch.from_numpy(img), 224)
+    out = out[0].permute(1, 2, 0).numpy()
+    p = _letterbox_params(img.shape[:2], 224)
+    assert (scale, pad_x, pad_y) == (p.scale, p.pad_x, p.pad_y)
     assert out.shape == (224, 224, 3) and out.dtype == np.uint8
-    assert out[: p.pad_y].max() == 0 and out[p.pad_y + p.new_hw[0] :].max() == 0
-    assert_same_blob(out[..., 0] / 255.0, render(geo.grasps_to_letterbox(g, p), (224, 224)))
-    gray, _ = geo.letterbox_image(img[..., :1], 224, pad_value=7)
-    assert gray.shape == (224, 224, 1) and gray[0, 0, 0] == 7
+    assert (out[: p.pad_y] == PAD_VALUE).all() and (out[p.pad_y + p.new_hw[0] :] == PAD_VALUE).all()
+    picture = out[p.pad_y : p.pad_y + p.new_hw[0], :, 0] / 255.0
+    assert_same_blob(picture, render(geo.grasps_to_letterbox(g, p), (224, 224))[p.pad_y : p.pad_y + p.new_hw[0]])
+    gray = letterbox(torch.from_numpy(img[..., :1]), 224, pad_value=7.0)[0]
+    assert gray.shape == (1, 1, 224, 224) and gray[0, 0, 0, 0] == 7
 
 
 # ---------------------------------------------------------------------------------------------- datasets

@@ -16,6 +16,7 @@ import torch
 
 from lgdkit.data.sample import Sample, SampleReader
 from lgdkit.errors import DataFormatError
+from lgdkit.geometry import Letterbox
 
 
 @dataclass
@@ -77,12 +78,23 @@ def _rot90_matrix(k: int, size: int) -> np.ndarray:
     return rotation_matrix(k * math.pi / 2, (size / 2, size / 2))
 
 
+def _letterbox(image: np.ndarray, S: int, **kw) -> tuple[np.ndarray, Letterbox]:
+    """``uint8 [H, W, C]`` -> the model's letterbox (``lgdkit.model.letterbox``) as ``uint8 [S, S, C]``, and
+    its parameters for ``lgdkit.geometry``'s grasp mapping."""
+    from lgdkit.model.letterbox import letterbox, letterbox_fit
+
+    scale, nh, nw, pad_x, pad_y = letterbox_fit(image.shape[0], image.shape[1], S)
+    boxed = letterbox(torch.from_numpy(np.ascontiguousarray(image)), S, **kw)[0][0]
+    return np.ascontiguousarray(boxed.permute(1, 2, 0).numpy()), Letterbox(scale, pad_x, pad_y, (nh, nw))
+
+
 class GraspDataset(torch.utils.data.Dataset):
     """Samples of ``reader`` as model inputs.
 
     ``dataset[i]`` is a dict:
 
-    - ``image``: uint8 tensor [3, S, S], RGB, letterboxed (aspect kept, zero padding), S = ``image_size``;
+    - ``image``: uint8 tensor [3, S, S], RGB, letterboxed as the model does (``lgdkit.model.letterbox``:
+      aspect kept, grey padding), S = ``image_size``;
     - ``grasps``: float32 [max_grasps, 5] (x, y, w, h, theta_rad) in letterboxed pixels, zero rows after the
       real ones; ``grasp_mask``: bool [max_grasps], True for real rows; ``num_grasps``: int, real rows;
     - ``prompt``: str, ``id``: str, ``index``: int, ``split``: str;
@@ -127,7 +139,6 @@ class GraspDataset(torch.utils.data.Dataset):
             crop_grasps,
             flip_grasps,
             grasps_to_letterbox,
-            letterbox_image,
             transform_grasps,
         )
 
@@ -154,14 +165,14 @@ class GraspDataset(torch.utils.data.Dataset):
                       & (grasps[:, 1] >= 0.5) & (grasps[:, 1] <= ch - 0.5))
             grasps = grasps[inside]
 
-        # 2. letterbox to S x S (colour jitter on the picture only, not on the padding)
-        boxed, params = letterbox_image(image, S)
+        # 2. letterbox to S x S, the model's own (colour jitter on the picture only, not on the padding)
+        boxed, params = _letterbox(image, S)
         if aug:
             (nh, nw), py, px = params.new_hw, params.pad_y, params.pad_x
             boxed[py : py + nh, px : px + nw] = colour_jitter(boxed[py : py + nh, px : px + nw], rng, aug)
         grasps = grasps_to_letterbox(grasps, params)
         if mask is not None:
-            mask = letterbox_image(mask.astype(np.uint8) * 255, S)[0] > 127
+            mask = _letterbox(mask[..., None].astype(np.uint8) * 255, S, pad_value=0.0)[0][..., 0] > 127
 
         # 3. flip and rotation by k * 90 degrees: exact on the square
         if aug and aug.flip and rng.random() < 0.5:

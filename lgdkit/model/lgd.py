@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from lgdkit.model.config import GRASP_DIM, LGDConfig
 from lgdkit.model.diffusion import GaussianDiffusion, contrastive_loss, gaussian_noise
+from lgdkit.model.letterbox import letterbox, letterbox_fit
 
 log = logging.getLogger(__name__)
 
@@ -479,19 +480,8 @@ class LGDCore(nn.Module):
 
     # ---- pre/post-processing (the single source of truth for train, predict and export) ----
     def letterbox(self, image: Tensor) -> Tuple[Tensor, float, float, float]:
-        """uint8 [H, W, 3] of any size -> uint8 [1, 3, S, S] (aspect kept, centred, grey padding), scale, pads."""
-        H, W = int(image.shape[0]), int(image.shape[1])
-        scale = float(self.S) / float(max(H, W))
-        nh = max(1, min(self.S, int(round(H * scale))))
-        nw = max(1, min(self.S, int(round(W * scale))))
-        x = image.permute(2, 0, 1).unsqueeze(0).float()
-        if nh != H or nw != W:
-            x = F.interpolate(x, size=[nh, nw], mode="bilinear", align_corners=False, antialias=True)
-        pad_y = (self.S - nh) // 2
-        pad_x = (self.S - nw) // 2
-        canvas = torch.full([1, 3, self.S, self.S], 114.0, device=image.device)
-        canvas[:, :, pad_y:pad_y + nh, pad_x:pad_x + nw] = x
-        return canvas.round().clamp(0, 255).to(torch.uint8), scale, float(pad_x), float(pad_y)
+        """uint8 [H, W, 3] of any size -> uint8 [1, 3, S, S] (``lgdkit.model.letterbox``), scale, pads."""
+        return letterbox(image, self.S)
 
     def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float, H: int, W: int) -> Tensor:
         """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox).
@@ -506,14 +496,13 @@ class LGDCore(nn.Module):
         out[..., 3] = grasps[..., 3] / scale
         return out
 
-    def attention_image(self, attn: Tensor, H: int, W: int, scale: float, pad_x: float, pad_y: float) -> Tensor:
+    def attention_image(self, attn: Tensor, H: int, W: int) -> Tensor:
         """Patch attention [N] -> [H, W] over the original image, scaled to [0, 1]."""
         g = self.head.grid
         a = attn.reshape(1, 1, g, g)
         a = F.interpolate(a, size=[self.S, self.S], mode="bilinear", align_corners=False)
-        nh = max(1, min(self.S, int(round(H * scale))))
-        nw = max(1, min(self.S, int(round(W * scale))))
-        a = a[:, :, int(pad_y):int(pad_y) + nh, int(pad_x):int(pad_x) + nw]
+        _, nh, nw, px, py = letterbox_fit(H, W, self.S)
+        a = a[:, :, py:py + nh, px:px + nw]
         a = F.interpolate(a, size=[H, W], mode="bilinear", align_corners=False)[0, 0]
         return a / a.max().clamp(min=1e-12)
 
@@ -554,7 +543,7 @@ class LGDCore(nn.Module):
         patches = self.encode_image(img)
         x0, scores, attn = self.sample(patches, tokens, mask, seed, steps, samples, ddpm)
         grasps = self.to_original(self.decode(x0[0], scores[0]), scale, pad_x, pad_y, H, W)
-        return grasps, self.attention_image(attn[0], H, W, scale, pad_x, pad_y)
+        return grasps, self.attention_image(attn[0], H, W)
 
     @torch.jit.export
     def infer(self, image: Tensor, prompt: str, seed: int, steps: int, samples: int,

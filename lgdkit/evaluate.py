@@ -39,10 +39,11 @@ def _rate(x: list) -> float | None:
 
 def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, seed: int = 0,
                      batch_size: int = 64, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Top-1 grasps [N, 6] (model-input pixels, score last) and all K samples [N, K, 5], for every prepared
-    sample. ``index`` [N]: the samples' places in the whole dataset (default 0..N-1; a shard's are whole
-    batches of it, ``lgdkit.shard``): a batch is the samples of one ``index // batch_size``, its noise seeded
-    by ``seed`` + the batch's first place, so a shard computes exactly the batches one run does."""
+    """Top-1 grasps [N, 6] (model-input pixels, score last) and all K samples [N, K, 5] (best first, both from
+    ``LGDCore.decode``), for every prepared sample. ``index`` [N]: the samples' places in the whole dataset
+    (default 0..N-1; a shard's are whole batches of it, ``lgdkit.shard``): a batch is the samples of one
+    ``index // batch_size``, its noise seeded by ``seed`` + the batch's first place, so a shard computes
+    exactly the batches one run does."""
     out = np.zeros((len(prep), 6), dtype=np.float32)
     every = np.zeros((len(prep), samples, 5), dtype=np.float32)
     index = np.arange(len(prep)) if index is None else np.asarray(index, dtype=np.int64)
@@ -55,12 +56,9 @@ def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, 
         with torch.no_grad():
             patches = model.batch_features(b)
             x0, scores, _ = model.core.sample(patches, prompts_tokens, mask, seed + start, steps, samples, ddpm)
-            g = model.core.codec.decode(x0)
-            best = scores.argmax(dim=1)
-            top = g[torch.arange(len(idx)), best]
-            out[idx, :5] = top.cpu().numpy()
-            out[idx, 5] = scores[torch.arange(len(idx)), best].cpu().numpy()
-            every[idx] = g.cpu().numpy()
+            g = model.core.decode(x0, scores).cpu().numpy()  # [B, K, 6], best first
+            out[idx] = g[:, 0]
+            every[idx] = g[..., :5]
     return out, every
 
 

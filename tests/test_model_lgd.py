@@ -163,6 +163,24 @@ def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
     assert not np.array_equal(p1.grasps, p3.grasps)
 
 
+def test_decode_ranks_a_batch_like_each_query_and_keeps_sample_order_on_ties(tiny_model):
+    """One decode-and-rank for predict (one query) and evaluation (a batch): best first, the first row is
+    ``scores.argmax`` (ties keep the sample order), eager and scripted alike."""
+    core = tiny_model.core
+    x0 = torch.rand(3, 6, GRASP_DIM) * 2 - 1
+    scores = torch.tensor([[0.1, 0.9, 0.9, 0.3, 0.9, 0.0], [0.5] * 6, [0.6, 0.2, 0.8, 0.4, 0.1, 0.7]])
+    batch = core.decode(x0, scores)
+    assert batch.shape == (3, 6, 6)
+    assert torch.all(batch[..., 1:, 5] <= batch[..., :-1, 5])
+    for i in range(3):
+        one = core.decode(x0[i], scores[i])
+        assert torch.equal(one, batch[i])
+        assert torch.equal(one[0, :5], core.codec.decode(x0[i])[int(scores[i].argmax())])
+    assert torch.equal(batch[0, :3, :5], core.codec.decode(x0[0])[[1, 2, 4]])  # the three 0.9s, in order
+    assert torch.equal(batch[1, :, :5], core.codec.decode(x0[1]))  # all equal: sample order
+    assert torch.equal(torch.jit.script(core).decode(x0, scores), batch)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", [{}, {"denoiser_local": True}, {"score_head": True}])
 def test_scripted_core_matches_eager(tiny_model, variant):

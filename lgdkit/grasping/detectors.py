@@ -104,8 +104,7 @@ class ModelDetector:
         # A new (reproducible) noise seed per call, so fused frames are independent samples.
         pred = self.model.predict(rgb, prompt, samples=self.samples, steps=self.steps, seed=self.seed + self._calls)
         self._calls += 1
-        g = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
-        return g[np.argsort(-g[:, 5], kind="stable")]
+        return np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)  # best first (the predict contract)
 
 
 def make_detector(detector: str, model: str = "default", samples: int | None = None, seed: int = 0,

@@ -528,11 +528,12 @@ class LGDCore(nn.Module):
         return self.head.generate(patches, tokens, mask, seed, steps, samples, ddpm)
 
     def decode(self, x0: Tensor, scores: Tensor) -> Tensor:
-        """[K, 6] vectors + [K] scores -> [K, 6] model-pixel grasps (x, y, w, h, θ, score), best first."""
-        g = self.codec.decode(x0)
-        out = torch.cat([g, scores.unsqueeze(-1)], dim=-1)
-        order = torch.argsort(scores, descending=True)
-        return out[order]
+        """[..., K, 6] vectors + [..., K] scores -> [..., K, 6] model-pixel grasps (x, y, w, h, θ, score), best
+        first along K; equal scores keep their sample order (so the first is ``scores.argmax(-1)``'s). The one
+        decode-and-rank of predict, export and evaluation."""
+        out = torch.cat([self.codec.decode(x0), scores.unsqueeze(-1)], dim=-1)
+        order = torch.sort(scores, dim=-1, descending=True, stable=True)[1]
+        return torch.gather(out, -2, order.unsqueeze(-1).expand(out.shape))
 
     @torch.jit.export
     def infer_tokens(self, image: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,

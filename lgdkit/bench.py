@@ -153,9 +153,9 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
             bar.stage("eager, cached prompt", n)
             eager = _time(lambda: m.predict(img, prompt, samples=samples, steps=steps, prompt_cache=cache), runs,
                           warmup, bar.tick)
-            m._prompt_cache.clear()
+            m.prompt_cache.clear()
             bar.stage("eager, prompt encoded each call", n)
-            eager_full = _time(lambda: (m._prompt_cache.clear(), m.predict(img, prompt, samples=samples,
+            eager_full = _time(lambda: (m.prompt_cache.clear(), m.predict(img, prompt, samples=samples,
                                                                           steps=steps)), runs, warmup, bar.tick)
             bar.stage("stages: text, vision, fusion, sampling", 4 * n)
             text = _time(lambda: core.encode_prompt(prompt), runs, warmup, bar.tick)

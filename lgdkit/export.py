@@ -401,19 +401,18 @@ class ExportedPredictor:
         self.module, self.meta = load_exported(path)
         self.model_dir = str(path)
         self._samples = int(self.meta["export"].get("samples") or self.meta["config"]["samples"])
-        self._prompt_cache: dict = {}
+        from lgdkit.model.lgd import PromptCache
+
+        self.prompt_cache = PromptCache()
 
     def encode_prompt(self, prompt: str):
-        """The prompt's encoding by the artifact, kept for the next calls with the same prompt (older exports,
-        without ``encode_prompt``, encode it in every call: the prompt itself is returned)."""
+        """The prompt's encoding by the artifact, kept in ``prompt_cache`` for the next calls with the same
+        prompt (older exports, without ``encode_prompt``, encode it in every call: the prompt itself is
+        returned)."""
         if not hasattr(self.module, "infer_tokens"):
             return prompt
-        if prompt not in self._prompt_cache:
-            if len(self._prompt_cache) >= 64:
-                self._prompt_cache.pop(next(iter(self._prompt_cache)))
-            with torch.no_grad():
-                self._prompt_cache[prompt] = self.module.encode_prompt(prompt)
-        return self._prompt_cache[prompt]
+        with torch.no_grad():
+            return self.prompt_cache.get(prompt, self.module.encode_prompt)
 
     def predict(self, image, prompt: str, samples=None, steps=None, seed=0, top_k=None, sampler=None,
                 prompt_cache=None):

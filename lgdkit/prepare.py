@@ -282,7 +282,7 @@ def _encode_prompts(model, plist: list, show_progress: bool) -> tuple[torch.Tens
         t, m = model.encode_prompts(plist[start:start + 256])
         toks.append(t.cpu().half())
         masks.append(m.cpu())
-    model._prompt_cache.clear()  # the prepared tensors hold them now
+    model.prompt_cache.clear()  # the prepared tensors hold them now
     L = max(t.shape[1] for t in toks) if toks else 1
     Dt = toks[0].shape[2] if toks else 1
     prompt_tokens = torch.zeros(len(plist), L, Dt, dtype=torch.float16)

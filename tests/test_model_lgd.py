@@ -163,6 +163,25 @@ def test_predict_maps_back_to_original_pixels_and_is_seeded(tiny_model):
     assert not np.array_equal(p1.grasps, p3.grasps)
 
 
+def test_the_prompt_cache_is_bounded_and_keeps_the_most_recently_used(tiny_model):
+    from lgdkit.model.lgd import PROMPT_CACHE_SIZE, PromptCache
+
+    cache, calls = PromptCache(3), []
+    for p in "abcab":
+        assert cache.get(p, lambda q: calls.append(q) or q.upper()) == p.upper()
+    assert calls == ["a", "b", "c"]
+    cache.get("d", str.upper)  # full: the least recently used ("c") goes
+    assert len(cache) == 3 and "c" not in cache and all(p in cache for p in "abd")
+    # the model's own: a batch of more prompts than it holds is still encoded right, and the cache stays bounded
+    tiny_model.prompt_cache.clear()
+    prompts = [f"grasp the object number {i}" for i in range(PROMPT_CACHE_SIZE + 6)]
+    tokens, mask = tiny_model.encode_prompts(prompts)
+    assert tokens.shape[0] == len(prompts) and len(tiny_model.prompt_cache) == PROMPT_CACHE_SIZE
+    assert prompts[0] not in tiny_model.prompt_cache and prompts[-1] in tiny_model.prompt_cache
+    one, one_mask = tiny_model.encode_prompt(prompts[0])
+    assert torch.equal(tokens[0, : one.shape[1]], one[0]) and torch.equal(mask[0, : one.shape[1]], one_mask[0])
+
+
 def test_decode_ranks_a_batch_like_each_query_and_keeps_sample_order_on_ties(tiny_model):
     """One decode-and-rank for predict (one query) and evaluation (a batch): best first, the first row is
     ``scores.argmax`` (ties keep the sample order), eager and scripted alike."""

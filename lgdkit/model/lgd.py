@@ -421,6 +421,40 @@ class Prediction:
     timing_ms: dict = field(default_factory=dict)
 
 
+PROMPT_CACHE_SIZE = 64
+"""How many prompt encodings a model keeps (``PromptCache``)."""
+
+
+class PromptCache:
+    """The one prompt cache: prompt -> its encoding, the ``size`` most recently used kept. ``LGD`` and
+    ``lgdkit.export.ExportedPredictor`` each hold one (``model.prompt_cache``), so every caller (detect, the
+    grasp loop, bench) reuses an encoding without a cache of its own."""
+
+    def __init__(self, size: int = PROMPT_CACHE_SIZE):
+        self.size = int(size)
+        self._items: dict = {}  # insertion order = use order, most recent last
+
+    def get(self, prompt: str, encode):
+        """The encoding of ``prompt``: the cached one, else ``encode(prompt)`` (kept, the least recently used
+        one dropped when full)."""
+        if prompt in self._items:
+            self._items[prompt] = self._items.pop(prompt)
+        else:
+            if len(self._items) >= self.size:
+                self._items.pop(next(iter(self._items)))
+            self._items[prompt] = encode(prompt)
+        return self._items[prompt]
+
+    def __contains__(self, prompt) -> bool:
+        return prompt in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def clear(self) -> None:
+        self._items.clear()
+
+
 class NullTokenizer(nn.Module):
     """No-text mode: every prompt is the same single token."""
 
@@ -580,7 +614,7 @@ class LGD(nn.Module):
         self.cfg = cfg
         vision, tok, enc, text_dim = build_encoders(cfg, text_weights)
         self.core = LGDCore(cfg, vision, tok, enc, text_dim)
-        self._prompt_cache: dict = {}
+        self.prompt_cache = PromptCache()  # per prompt: token states [L, Dt] on the CPU
         self.stage = "all"  # what forward() trains: all (the model's losses) | scorer (``score_loss``)
 
     # -- which parameters are trained / saved --
@@ -607,12 +641,11 @@ class LGD(nn.Module):
     # -- encoders with caching (python side) --
     @torch.no_grad()
     def encode_prompts(self, prompts: List[str]) -> Tuple[Tensor, Tensor]:
-        """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once."""
-        missing = [p for p in dict.fromkeys(prompts) if p not in self._prompt_cache]
-        for p in missing:
-            tokens, _ = self.core.encode_prompt(p)
-            self._prompt_cache[p] = tokens[0].cpu()
-        seqs = [self._prompt_cache[p] for p in prompts]
+        """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once (and
+        kept in ``prompt_cache``)."""
+        encoded = {p: self.prompt_cache.get(p, lambda q: self.core.encode_prompt(q)[0][0].cpu())
+                   for p in dict.fromkeys(prompts)}
+        seqs = [encoded[p] for p in prompts]
         L = max(s.shape[0] for s in seqs)
         tokens = torch.zeros(len(seqs), L, seqs[0].shape[-1])
         mask = torch.zeros(len(seqs), L, dtype=torch.bool)

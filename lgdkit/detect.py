@@ -38,7 +38,6 @@ GRASP_KEYS = ("x", "y", "w", "h", "theta", "score")
 DEPTH_WINDOW_RADIUS_PX = 2
 # How often a stream logs its frame rate.
 FPS_LOG_EVERY_S = 2.0
-_PROMPT_CACHE_SIZE = 64
 
 
 def validate_prompt(prompt: Any) -> str:
@@ -189,36 +188,41 @@ def load(model: Any = "default", device: str = "auto", text_weights: str | None 
     return lgdkit.load_model(str(model), device=device, text_weights=text_weights), str(model)
 
 
-class _PromptCache:
-    """Encodes each prompt once (``model.encode_prompt``), keeping the most recent few."""
+@dataclass(frozen=True)
+class _Run:
+    """What every image, frame or query of one detect run shares: the model, how to sample, what to report
+    and draw."""
 
-    def __init__(self, model):
-        self.model, self._cache = model, {}
-        self.last_encode_ms: float | None = None
-        """How long the last ``get`` spent encoding (None: it was cached)."""
+    net: Any
+    name: str
+    samples: int | None
+    steps: int | None
+    seed: int | None
+    top_k: int | None
+    conf: float | None
+    out_path: Path | None
+    attention: bool
 
-    def get(self, prompt: str):
-        self.last_encode_ms = None
-        if prompt in self._cache:
-            self._cache[prompt] = self._cache.pop(prompt)  # most recent last
-        else:
-            if len(self._cache) >= _PROMPT_CACHE_SIZE:
-                self._cache.pop(next(iter(self._cache)))
-            t0 = time.perf_counter()
-            self._cache[prompt] = self.model.encode_prompt(prompt)
-            self.last_encode_ms = (time.perf_counter() - t0) * 1e3
-        return self._cache[prompt]
+    def predict(self, image, prompt: str, top_k: int | None, encoding=None):
+        """(prediction, timing_ms): the model's own timings, plus ``prompt_encode`` when the prompt was new to
+        the model's ``prompt_cache`` (a model without one encodes it in every call, and reports it every time).
+        ``encoding``: the prompt's, already encoded (a stream encodes it once)."""
+        cache = getattr(self.net, "prompt_cache", None)
+        new = encoding is None and (cache is None or prompt not in cache)
+        t0 = time.perf_counter()
+        if encoding is None:
+            encoding = self.net.encode_prompt(prompt)
+        encode_ms = (time.perf_counter() - t0) * 1e3
+        pred = self.net.predict(image, prompt, samples=self.samples, steps=self.steps, seed=self.seed, top_k=top_k,
+                                prompt_cache=encoding)
+        timing = dict(getattr(pred, "timing_ms", {}) or {})
+        if new:
+            timing["prompt_encode"] = encode_ms
+        return pred, timing
 
-
-def _predict(model, cache: _PromptCache, image, prompt, samples, steps, seed, top_k):
-    """(prediction, timing_ms): the model's own timings, plus ``prompt_encode`` when the prompt was new."""
-    prompt_cache = cache.get(prompt)
-    pred = model.predict(image, prompt, samples=samples, steps=steps, seed=seed, top_k=top_k,
-                         prompt_cache=prompt_cache)
-    timing = dict(getattr(pred, "timing_ms", {}) or {})
-    if cache.last_encode_ms is not None:
-        timing["prompt_encode"] = cache.last_encode_ms
-    return pred, timing
+    def grasps(self, pred, top_k: int | None) -> np.ndarray:
+        """The prediction's grasps [N, 6], the first ``top_k``, those scoring at least ``conf``."""
+        return _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k], self.conf)
 
 
 def _attention_for(pred, hw: tuple[int, int]) -> np.ndarray | None:
@@ -344,34 +348,31 @@ def detect(source: str | os.PathLike | None = None, prompt: str = "", *, model: 
     except BaseException:
         src.close()
         raise
-    opts = dict(samples=samples, steps=steps, seed=seed)
+    run = _Run(net, name, samples, steps, seed, top_k, conf, out_path, attention)
     if src.is_stream:
-        return _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
-                           GraspTracker(tracker_config), conf)
-    return _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map, conf, open_ms)
+        return _run_stream(src, prompt, run, GraspTracker(tracker_config), max_frames)
+    return _run_images(src, prompt, run, depth_map, open_ms)
 
 
-def _run_images(src, prompt, net, name, opts, top_k, out_path, attention, depth_map, conf,
-                open_ms) -> Iterator[Detection]:
-    cache = _PromptCache(net)
+def _run_images(src, prompt: str, run: _Run, depth_map, open_ms: float) -> Iterator[Detection]:
     with src:
         for source_name, (t_read_ms, image) in _timed(src):
             if src.kind == "image":  # decoded when the source was opened: that was the read
                 t_read_ms = open_ms
             t0 = time.perf_counter()
-            pred, model_ms = _predict(net, cache, image, prompt, top_k=top_k, **opts)
-            grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k], conf)
+            pred, model_ms = run.predict(image, prompt, run.top_k)
+            grasps = run.grasps(pred, run.top_k)
             timing = {"read": t_read_ms, **model_ms}
             timing["total"] = t_read_ms + (time.perf_counter() - t0) * 1e3
-            det = Detection(source_name, prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
-                            conf=conf)
+            det = Detection(source_name, prompt, run.name, grasps, timing, _attention_for(pred, image.shape[:2]),
+                            conf=run.conf)
             if depth_map is not None:
                 det.depth_m = depth_at(depth_map, grasps)
-            if out_path is not None:
+            if run.out_path is not None:
                 # a.jpg -> a_jpg.png, so a.jpg and a.png in one folder do not overwrite each other.
                 stem = Path(source_name).name.replace(".", "_")
-                target = out_path if src.kind == "image" else out_path / f"{stem}.png"
-                imageio.write_image(target, render_overlay(image, det, attention))
+                target = run.out_path if src.kind == "image" else run.out_path / f"{stem}.png"
+                imageio.write_image(target, render_overlay(image, det, run.attention))
                 det.out_path = str(target)
             yield det
 
@@ -388,11 +389,9 @@ def _timed(frames):
         yield name, ((time.perf_counter() - t0) * 1e3, frame)
 
 
-def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_frames,
-                tracker: GraspTracker, conf: float | None = None) -> Iterator[Detection]:
-    cache = _PromptCache(net)
+def _run_stream(src, prompt: str, run: _Run, tracker: GraspTracker, max_frames: int | None) -> Iterator[Detection]:
     t_enc = time.perf_counter()
-    cache.get(prompt)  # the prompt is encoded once, before the first frame
+    encoding = run.net.encode_prompt(prompt)  # the prompt is encoded once, before the first frame
     log.info("prompt encoded in %.1f ms; streaming from %s", (time.perf_counter() - t_enc) * 1e3, src.name)
     writer = None
     t_start = last_log = prev = time.perf_counter()
@@ -405,8 +404,8 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                     break
                 t0 = time.perf_counter()
                 # The tracker chooses among all samples (above --conf); --top-k only trims what is reported.
-                pred, model_ms = _predict(net, cache, frame, prompt, top_k=None, **opts)
-                grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6), conf)
+                pred, model_ms = run.predict(frame, prompt, None, encoding)
+                grasps = run.grasps(pred, None)
                 # Video time comes from the file's frame rate; a camera's from the wall clock.
                 t_s = i / src.fps if src.kind == "video" else t0 - t_start
                 tracked = tracker.update(grasps, t_s)
@@ -417,16 +416,16 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
                 fps = 1.0 / ema_dt if ema_dt > 0 else math.inf
                 timing = {"read": t_read_ms, **model_ms}
                 timing["total"] = t_read_ms + (now - t0) * 1e3
-                det = Detection(src.name, prompt, name, grasps[:top_k], timing,
+                det = Detection(src.name, prompt, run.name, grasps[:run.top_k], timing,
                                 _attention_for(pred, frame.shape[:2]), frame=i, tracked=tracked,
-                                track_status=tracker.status, fps=fps, conf=conf)
-                if out_path is not None:
-                    picture = render_overlay(frame, det, attention)
+                                track_status=tracker.status, fps=fps, conf=run.conf)
+                if run.out_path is not None:
+                    picture = render_overlay(frame, det, run.attention)
                     if writer is None:
-                        writer = imageio.VideoWriter(out_path, src.fps)
+                        writer = imageio.VideoWriter(run.out_path, src.fps)
                         video_h = picture.shape[0]
                     writer.write(_fit_height(picture, video_h))
-                    det.out_path = str(out_path)
+                    det.out_path = str(run.out_path)
                 n += 1
                 if now - last_log >= FPS_LOG_EVERY_S:  # debug: the caller prints every frame, FPS included
                     log.debug("frame %d: %.1f FPS (%s)", i, fps, tracker.status)
@@ -440,7 +439,7 @@ def _run_stream(src, prompt, net, name, opts, top_k, out_path, attention, max_fr
         elapsed = time.perf_counter() - t_start
         if n:
             log.info("%d frames in %.1f s (%.1f FPS overall)%s", n, elapsed, n / max(elapsed, 1e-9),
-                     f"; wrote {out_path}" if writer is not None else "")
+                     f"; wrote {run.out_path}" if writer is not None else "")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -527,29 +526,27 @@ def detect_batch(pairs: str | os.PathLike, *, model: Any = "default", top_k: int
     if attention and out_path is None:
         raise InputError("--attention draws the attention map on the --out pictures; give --out FOLDER.")
     net, name = load(model, device, text_weights)
-    return _run_batch(queries, net, name, dict(samples=samples, steps=steps, seed=seed), top_k, out_path,
-                      attention, conf)
+    return _run_batch(queries, _Run(net, name, samples, steps, seed, top_k, conf, out_path, attention))
 
 
-def _run_batch(queries, net, name, opts, top_k, out_path, attention, conf=None) -> Iterator[Detection]:
-    cache = _PromptCache(net)
+def _run_batch(queries: list[Query], run: _Run) -> Iterator[Detection]:
     for q in queries:
         t0 = time.perf_counter()
         try:
             image = imageio.read_image(q.image)
         except InputError as err:
             log.warning("query %s: %s", q.id, err)
-            yield Detection(str(q.image), q.prompt, name, id=q.id, error=str(err))
+            yield Detection(str(q.image), q.prompt, run.name, id=q.id, error=str(err))
             continue
         t_read_ms = (time.perf_counter() - t0) * 1e3
-        pred, model_ms = _predict(net, cache, image, q.prompt, top_k=top_k, **opts)
-        grasps = _confident(np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)[:top_k], conf)
+        pred, model_ms = run.predict(image, q.prompt, run.top_k)
+        grasps = run.grasps(pred, run.top_k)
         timing = {"read": t_read_ms, **model_ms}
         timing["total"] = (time.perf_counter() - t0) * 1e3
-        det = Detection(str(q.image), q.prompt, name, grasps, timing, _attention_for(pred, image.shape[:2]),
-                        id=q.id, conf=conf)
-        if out_path is not None:
-            target = out_path / f"{_safe_stem(q.id)}.png"
-            imageio.write_image(target, render_overlay(image, det, attention))
+        det = Detection(str(q.image), q.prompt, run.name, grasps, timing, _attention_for(pred, image.shape[:2]),
+                        id=q.id, conf=run.conf)
+        if run.out_path is not None:
+            target = run.out_path / f"{_safe_stem(q.id)}.png"
+            imageio.write_image(target, render_overlay(image, det, run.attention))
             det.out_path = str(target)
         yield det

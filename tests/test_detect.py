@@ -23,18 +23,21 @@ class FakeModel:
     """Finds the bright object by its moments; K noisy samples around it (plus one wrong, low-scored one).
 
     Same interface as lgdkit's model: ``predict(image, prompt, samples, steps, seed, top_k, prompt_cache)``
-    -> ``.grasps [K, 6]`` sorted by score, ``.attention [H, W]``, ``.timing_ms``; ``encode_prompt``.
+    -> ``.grasps [K, 6]`` sorted by score, ``.attention [H, W]``, ``.timing_ms``; ``encode_prompt``, which
+    keeps encodings in ``prompt_cache`` as lgdkit's models do (``encoded`` lists the prompts really encoded).
     """
 
     name = "fake"
 
     def __init__(self, noise_px=3.0):
+        from lgdkit.model.lgd import PromptCache
+
         self.noise_px = noise_px
         self.encoded, self.caches, self.shapes = [], [], []
+        self.prompt_cache = PromptCache()
 
     def encode_prompt(self, prompt):
-        self.encoded.append(prompt)
-        return ("emb", prompt)
+        return self.prompt_cache.get(prompt, lambda p: self.encoded.append(p) or ("emb", p))
 
     def predict(self, image, prompt, samples=None, steps=None, seed=0, top_k=None, prompt_cache=None):
         assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3

@@ -10,8 +10,13 @@ def load_model(name_or_path: str = "default", device: str = "cpu", text_weights:
     """Load an LGD model: ``"default"`` (the embedded model) or a checkpoint directory.
 
     Returns an ``lgdkit.model.lgd.LGD`` ready for ``model.predict(image, prompt)``; a ``.ts`` path (a
-    TorchScript export) gives an ``lgdkit.export.ExportedPredictor`` with the same ``predict`` contract.
+    TorchScript export) gives an ``lgdkit.export.ExportedPredictor`` with the same ``predict`` contract. This
+    is the one place that tells the two apart (``lgdkit.model.io`` loads checkpoints only).
     """
+    if str(name_or_path).endswith(".ts"):
+        from lgdkit.export import ExportedPredictor
+
+        return ExportedPredictor(name_or_path)
     from lgdkit.model.io import load_model as _load
 
     return _load(name_or_path, device=device, text_weights=text_weights)

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from lgdkit import load_model
 from lgdkit.errors import InputError, ModelFileError
 from lgdkit.export import export_model, load_exported, sample_image
 from lgdkit.model.config import make_config
-from lgdkit.model.io import load_model, write_model_dir
+from lgdkit.model.io import write_model_dir
 from lgdkit.model.lgd import LGD
 
 
@@ -346,3 +347,22 @@ def test_a_ts_with_a_bad_embedded_config_is_refused(tmp_path):
     torch.jit.save(torch.jit.script(NaNGrasps()), path, _extra_files=extra)
     with pytest.raises(ModelFileError, match="'d_model' must be an integer"):
         load_exported(path)
+
+
+def test_ts_files_are_told_apart_by_lgdkit_load_model_only(tmp_path):
+    """``lgdkit.load_model`` dispatches ``.ts`` exports; the checkpoint loader neither does nor imports the
+    export module (no model.io <-> export import circle)."""
+    import subprocess
+    import sys
+
+    from lgdkit.export import ExportedPredictor
+    from lgdkit.model import io
+
+    code = "import sys, lgdkit.model.io; print('lgdkit.export' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"
+    path = _fake_export(tmp_path, "ok.ts", NoInfer())
+    with pytest.raises(ModelFileError, match="is a file.*TorchScript export"):
+        io.load_model(path)
+    with pytest.raises(ModelFileError, match="has no infer"):  # reached the export loader
+        load_model(path)
+    assert isinstance(load_model(_fake_export(tmp_path, "loads.ts", NaNGrasps())), ExportedPredictor)

@@ -84,7 +84,9 @@ def resolve_model_dir(name_or_path) -> Path:
     if not p.exists():
         raise ModelFileError(f"model '{name_or_path}' not found: pass 'default' or a checkpoint directory.")
     if p.is_file():
-        raise ModelFileError(f"{p} is a file: a checkpoint is a directory with config.json and model.safetensors.")
+        export = " (a TorchScript export runs in detect and grasp, not here)" if p.suffix == ".ts" else ""
+        raise ModelFileError(f"{p} is a file: a checkpoint is a directory with config.json and "
+                             f"model.safetensors{export}.")
     return p
 
 
@@ -111,16 +113,13 @@ def config_from_meta(meta, where: str) -> LGDConfig:
 
 
 def load_model(name_or_path="default", device: str = "cpu", text_weights: str | None = None):
-    """Rebuild an LGD model from a checkpoint directory (or ``"default"``); needs no other flags."""
+    """Rebuild an LGD model from a checkpoint directory (or ``"default"``); needs no other flags. A TorchScript
+    export is ``lgdkit.load_model``'s to open."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
     from lgdkit.model.lgd import LGD
 
-    if str(name_or_path).endswith(".ts"):
-        from lgdkit.export import ExportedPredictor
-
-        return ExportedPredictor(name_or_path)  # a TorchScript export: same predict() contract
     model_dir = resolve_model_dir(name_or_path)
     cfg, _ = read_config(model_dir)
     from lgdkit.device import resolve_device

@@ -32,7 +32,8 @@ def profile():
 
 @pytest.fixture
 def device(profile):
-    with SimulatedCanGripper(profile.can.channel, node_id=profile.can.node_id, heartbeat_period_s=0.05) as dev:
+    with SimulatedCanGripper(profile.can.channel, stroke_m=profile.gripper.stroke_m, node_id=profile.can.node_id,
+                             heartbeat_period_s=0.05) as dev:
         yield dev
 
 

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from lgdkit.backends.config import load_profile
 from lgdkit.errors import InputError, ModelFileError, NotAvailableError
 from lgdkit.grasping import (
     GRASP_DEPTH_M,
@@ -19,6 +20,8 @@ from lgdkit.grasping import (
     sample_trial_scene,
 )
 from lgdkit.scene.camera import intrinsics, look_at, project
+
+STROKE_M = load_profile("iiwa_2f85_sim").gripper.stroke_m
 
 
 def _raycast_box_scene(K, T_base_camera, W, H, box_lo, box_hi):
@@ -51,7 +54,7 @@ def test_grasp_pose_from_rect_matches_synthetic_truth(tilt):
     d = end - centre
     theta = np.arctan2(-d[1], d[0])
     w = 2 * np.linalg.norm(d)
-    pose = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta, 1.0], depth, K, T_base_camera)
+    pose = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta, 1.0], depth, K, T_base_camera, STROKE_M)
     T = pose.T_base_tcp
     assert np.allclose(T[:2, 3], [0.6, 0.05], atol=0.004)
     assert T[2, 3] == pytest.approx(0.05 - GRASP_DEPTH_M, abs=0.004)
@@ -63,7 +66,8 @@ def test_grasp_pose_from_rect_matches_synthetic_truth(tilt):
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) == pytest.approx(1.0)
     assert np.allclose(flipped(T)[:3, 0], -T[:3, 0]) and np.allclose(flipped(T)[:3, 3], T[:3, 3])
     # A thin object: the pads stop at the floor given, not in the table.
-    low = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta], depth, K, T_base_camera, z_min_m=0.04)
+    low = grasp_pose_from_rect([centre[0], centre[1], w, 10.0, theta], depth, K, T_base_camera, STROKE_M,
+                               z_min_m=0.04)
     assert low.T_base_tcp[2, 3] == pytest.approx(0.04)
 
 
@@ -122,7 +126,7 @@ def test_lifting_another_object_is_wrong_object():
     from lgdkit.backends import create_robot
 
     robot = create_robot("sim")
-    det = _WrongOracle()
+    det = _WrongOracle(stroke_m=robot.profile.gripper.stroke_m)
     with robot:
         det.world = robot.world
         res = run_trial(robot, det, trial=0, seed=5, scene="cluttered")

@@ -302,8 +302,8 @@ class SimulatedCanGripper:
     ``opcodes_received`` (every command's opcode, in order), ``persistent_faults`` (bits RESET cannot clear).
     """
 
-    def __init__(self, channel: str, node_id: int = 1, interface: str = "virtual", plant=None,
-                 stroke_m: float = 0.085, max_force_n: float = 235.0, status_period_s: float = 0.02,
+    def __init__(self, channel: str, *, stroke_m: float, node_id: int = 1, interface: str = "virtual", plant=None,
+                 max_force_n: float = 235.0, status_period_s: float = 0.02,
                  heartbeat_period_s: float = 0.1, tick_s: float = 0.002, bitrate: int = 500_000):
         self.channel, self.node_id, self.interface, self.bitrate = channel, node_id, interface, bitrate
         self.plant = plant if plant is not None else KinematicGripperModel(stroke_m)

@@ -22,7 +22,7 @@ class KinematicGripperModel:
     force read back is then the commanded force.
     """
 
-    def __init__(self, stroke_m: float = 0.085, width_m: float | None = None):
+    def __init__(self, stroke_m: float, width_m: float | None = None):
         self.stroke_m = stroke_m
         self.width_m = stroke_m if width_m is None else width_m
         self.target_m = self.width_m

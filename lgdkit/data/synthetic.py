@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lgdkit.backends.config import GripperConfig
 from lgdkit.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -65,7 +66,7 @@ class SynthConfig:
     min_part_px: int = 25
     jaw_m: float = 0.02
     margin_m: float = 0.008
-    max_open_m: float = 0.085
+    max_open_m: float = GripperConfig.stroke_m  # the default gripper profile's stroke
     category_split: dict = field(default_factory=dict)
     assets: str = ""
     asset_prob: float = 0.5

@@ -30,7 +30,7 @@ class OracleDetector:
 
     name = "oracle"
 
-    def __init__(self, samples: int = 8, seed: int = 0, stroke_m: float = 0.085, fallback: bool = True):
+    def __init__(self, *, stroke_m: float, samples: int = 8, seed: int = 0, fallback: bool = True):
         self.samples = samples
         self.seed = seed
         self.stroke_m = stroke_m
@@ -104,12 +104,14 @@ class ModelDetector:
         # A new (reproducible) noise seed per call, so fused frames are independent samples.
         pred = self.model.predict(rgb, prompt, samples=self.samples, steps=self.steps, seed=self.seed + self._calls)
         self._calls += 1
-        return np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)  # best first (the predict contract)
+        g = np.asarray(pred.grasps, dtype=np.float32).reshape(-1, 6)
+        return g[np.argsort(-g[:, 5], kind="stable")]
 
 
-def make_detector(detector: str, model: str = "default", samples: int | None = None, seed: int = 0,
-                  stroke_m: float = 0.085):
-    """``samples`` None: the model's own default K (the oracle keeps 8 candidates)."""
+def make_detector(detector: str, *, stroke_m: float, model: str = "default", samples: int | None = None,
+                  seed: int = 0):
+    """``stroke_m``: the gripper's (``profile.gripper.stroke_m``), the oracle's widest grasp; ``samples`` None:
+    the model's own default K (the oracle keeps 8 candidates)."""
     if detector == "oracle":
         return OracleDetector(samples=samples or 8, seed=seed, stroke_m=stroke_m)
     if detector == "model":

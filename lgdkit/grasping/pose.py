@@ -74,7 +74,7 @@ def _rect_pixels(rect, shape, along_frac: float = 1.0) -> tuple[np.ndarray, np.n
 
 
 def grasp_pose_from_rect(rect, depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
-                         stroke_m: float = 0.085, z_min_m: float = 0.0, dist=None) -> GraspPose:
+                         stroke_m: float, z_min_m: float = 0.0, dist=None) -> GraspPose:
     """The 6-DoF top-down grasp for image rectangle ``rect`` (x, y, w, h, theta[, score]).
 
     The object's top is the 90th percentile height (base frame) of the depth points in the rectangle's

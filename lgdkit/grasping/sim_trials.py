@@ -439,7 +439,8 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
         if calib_result.mode != "eye-to-hand":
             raise InputError("The grasp loop needs an eye-to-hand calibration (camera fixed).")
     try:
-        det = make_detector(detector, model, samples=samples, seed=seed, stroke_m=robot.profile.gripper.stroke_m)
+        det = make_detector(detector, stroke_m=robot.profile.gripper.stroke_m, model=model, samples=samples,
+                            seed=seed)
     except ModelFileError as err:
         raise ModelFileError(f"{err} Use --detector oracle to run the loop on ground-truth grasps.") from None
     if record_frames is not None:

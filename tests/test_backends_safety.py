@@ -70,6 +70,20 @@ def test_workspace_refused(robot):
     assert arm.commands == []
 
 
+def test_a_straight_move_through_a_reconfiguration_is_refused_by_the_profiles_limit(robot):
+    import dataclasses
+
+    from lgdkit.errors import UnreachableError
+
+    arm = robot.arm
+    T = arm.tcp_pose()
+    T[2, 3] -= 0.05
+    assert len(arm.plan_cartesian([T], step_m=0.01)) > 1  # IK steps well within the default 1.5 rad
+    arm.profile.arm = dataclasses.replace(arm.profile.arm, max_ik_jump_rad=1e-3)
+    with pytest.raises(UnreachableError, match="reconfiguration"):
+        arm.plan_cartesian([T], step_m=0.01)
+
+
 def test_gripper_limits_refused(robot):
     g = robot.gripper
     with pytest.raises(SafetyError, match="grip force 120.0 N is outside"):

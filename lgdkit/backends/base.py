@@ -292,7 +292,7 @@ class ArmBackend(_Connectable, ABC):
         waypoints = [q]
         for T in targets:
             qk = self.kinematics.ik(T, waypoints[-1])
-            if np.max(np.abs(qk - waypoints[-1])) > 1.5 and step_m > 0:
+            if np.max(np.abs(qk - waypoints[-1])) > self.profile.arm.max_ik_jump_rad and step_m > 0:
                 raise UnreachableError("The straight-line move needs a large reconfiguration of the arm.")
             waypoints.append(qk)
         return plan_path(np.array(waypoints), self.limits, self.dt_s, scale)

@@ -222,6 +222,9 @@ class ArmConfig(_Section):
     tracking_tolerance_rad: float = limit(0.05, gt=0.0, le=0.5)
     """An executed trajectory ending farther than this from its target is reported as a backend error, and a
     trajectory must start within it of the arm's position (at most 0.5 rad, so that check stays meaningful)."""
+    max_ik_jump_rad: float = limit(1.5, gt=0.0, le=math.pi)
+    """A straight-line move whose IK solutions at two neighbouring waypoints differ by more than this on a joint
+    is refused (``UnreachableError``): the arm would swing through a reconfiguration, not follow the line."""
 
     def _check(self) -> None:
         n = len(self.joint_names)

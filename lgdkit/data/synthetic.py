@@ -94,6 +94,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     "samples": [dict]}``; deterministic for (seed, index, cfg). With ``keep`` the scene stays built in
     ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``.
     """
+    from lgdkit.data.native import decode_seg
     from lgdkit.scene import build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
     from lgdkit.scene.assets import grasp_part_index, load_assets, object_parts, scene_categories
     from lgdkit.scene.camera import apply_looks
@@ -117,8 +118,7 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     rgb, depth, seg = render(client, camera, built)
     rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
 
-    obj_of_px = seg.astype(np.int32) // 16 - 1
-    part_of_px = seg.astype(np.int32) % 16
+    obj_of_px, part_of_px = decode_seg(seg)
     free = seg == 0
     candidates = []  # (object, part index, level)
     for o in spec.objects:

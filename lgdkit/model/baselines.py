@@ -32,9 +32,9 @@ class _Res(nn.Module):
 
 
 class GRConvHead(nn.Module):
-    def __init__(self, cfg, vision_channels: int, text_dim: int):
+    def __init__(self, cfg, vision_channels: int, text_dim: int, vision_stride: int):
         super().__init__()
-        self.grid = cfg.image_size // 16
+        self.grid = cfg.image_size // vision_stride  # the side of the vision encoder's patch grid
         self.S = cfg.image_size
         self.size_max = cfg.image_size * cfg.size_max_frac
         self.use_text = cfg.text != "none"

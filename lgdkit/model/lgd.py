@@ -212,11 +212,11 @@ class NoScorer(nn.Module):
 class LGDHead(nn.Module):
     """Fusion + x̃0 + denoiser: everything trained on top of the (possibly frozen) encoders."""
 
-    def __init__(self, cfg: LGDConfig, vision_channels: int, text_dim: int):
+    def __init__(self, cfg: LGDConfig, vision_channels: int, text_dim: int, vision_stride: int):
         super().__init__()
         d = cfg.d_model
         self.use_text = cfg.text != "none"
-        self.grid = cfg.image_size // 16
+        self.grid = cfg.image_size // vision_stride  # the side of the vision encoder's patch grid
         n = self.grid * self.grid
         self.img_proj = nn.Sequential(nn.Linear(vision_channels, d), nn.LayerNorm(d))
         self.img_pos = nn.Parameter(torch.randn(1, n, d) * 0.02)
@@ -503,9 +503,9 @@ class LGDCore(nn.Module):
         if cfg.head == "grconvnet":
             from lgdkit.model.baselines import GRConvHead
 
-            self.head = GRConvHead(cfg, int(vision.out_channels), text_dim)
+            self.head = GRConvHead(cfg, int(vision.out_channels), text_dim, int(vision.stride))
         else:
-            self.head = LGDHead(cfg, int(vision.out_channels), text_dim)
+            self.head = LGDHead(cfg, int(vision.out_channels), text_dim, int(vision.stride))
         self.codec = GraspCodec(cfg.image_size, cfg.size_max_frac)
 
     @torch.jit.ignore

@@ -30,7 +30,7 @@ class OracleDetector:
 
     name = "oracle"
 
-    def __init__(self, samples: int = 8, seed: int = 0, stroke_m: float = 0.085, fallback: bool = True):
+    def __init__(self, *, stroke_m: float, samples: int = 8, seed: int = 0, fallback: bool = True):
         self.samples = samples
         self.seed = seed
         self.stroke_m = stroke_m
@@ -108,9 +108,10 @@ class ModelDetector:
         return g[np.argsort(-g[:, 5], kind="stable")]
 
 
-def make_detector(detector: str, model: str = "default", samples: int | None = None, seed: int = 0,
-                  stroke_m: float = 0.085):
-    """``samples`` None: the model's own default K (the oracle keeps 8 candidates)."""
+def make_detector(detector: str, *, stroke_m: float, model: str = "default", samples: int | None = None,
+                  seed: int = 0):
+    """``stroke_m``: the gripper's (``profile.gripper.stroke_m``), the oracle's widest grasp; ``samples`` None:
+    the model's own default K (the oracle keeps 8 candidates)."""
     if detector == "oracle":
         return OracleDetector(samples=samples or 8, seed=seed, stroke_m=stroke_m)
     if detector == "model":

@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from lgdkit.model.config import GRASP_DIM, LGDConfig
 from lgdkit.model.diffusion import GaussianDiffusion, contrastive_loss, gaussian_noise
+from lgdkit.model.letterbox import letterbox, letterbox_fit
 
 log = logging.getLogger(__name__)
 
@@ -211,11 +212,11 @@ class NoScorer(nn.Module):
 class LGDHead(nn.Module):
     """Fusion + x̃0 + denoiser: everything trained on top of the (possibly frozen) encoders."""
 
-    def __init__(self, cfg: LGDConfig, vision_channels: int, text_dim: int):
+    def __init__(self, cfg: LGDConfig, vision_channels: int, text_dim: int, vision_stride: int):
         super().__init__()
         d = cfg.d_model
         self.use_text = cfg.text != "none"
-        self.grid = cfg.image_size // 16
+        self.grid = cfg.image_size // vision_stride  # the side of the vision encoder's patch grid
         n = self.grid * self.grid
         self.img_proj = nn.Sequential(nn.Linear(vision_channels, d), nn.LayerNorm(d))
         self.img_pos = nn.Parameter(torch.randn(1, n, d) * 0.02)
@@ -420,6 +421,40 @@ class Prediction:
     timing_ms: dict = field(default_factory=dict)
 
 
+PROMPT_CACHE_SIZE = 64
+"""How many prompt encodings a model keeps (``PromptCache``)."""
+
+
+class PromptCache:
+    """The one prompt cache: prompt -> its encoding, the ``size`` most recently used kept. ``LGD`` and
+    ``lgdkit.export.ExportedPredictor`` each hold one (``model.prompt_cache``), so every caller (detect, the
+    grasp loop, bench) reuses an encoding without a cache of its own."""
+
+    def __init__(self, size: int = PROMPT_CACHE_SIZE):
+        self.size = int(size)
+        self._items: dict = {}  # insertion order = use order, most recent last
+
+    def get(self, prompt: str, encode):
+        """The encoding of ``prompt``: the cached one, else ``encode(prompt)`` (kept, the least recently used
+        one dropped when full)."""
+        if prompt in self._items:
+            self._items[prompt] = self._items.pop(prompt)
+        else:
+            if len(self._items) >= self.size:
+                self._items.pop(next(iter(self._items)))
+            self._items[prompt] = encode(prompt)
+        return self._items[prompt]
+
+    def __contains__(self, prompt) -> bool:
+        return prompt in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def clear(self) -> None:
+        self._items.clear()
+
+
 class NullTokenizer(nn.Module):
     """No-text mode: every prompt is the same single token."""
 
@@ -468,9 +503,9 @@ class LGDCore(nn.Module):
         if cfg.head == "grconvnet":
             from lgdkit.model.baselines import GRConvHead
 
-            self.head = GRConvHead(cfg, int(vision.out_channels), text_dim)
+            self.head = GRConvHead(cfg, int(vision.out_channels), text_dim, int(vision.stride))
         else:
-            self.head = LGDHead(cfg, int(vision.out_channels), text_dim)
+            self.head = LGDHead(cfg, int(vision.out_channels), text_dim, int(vision.stride))
         self.codec = GraspCodec(cfg.image_size, cfg.size_max_frac)
 
     @torch.jit.ignore
@@ -479,19 +514,8 @@ class LGDCore(nn.Module):
 
     # ---- pre/post-processing (the single source of truth for train, predict and export) ----
     def letterbox(self, image: Tensor) -> Tuple[Tensor, float, float, float]:
-        """uint8 [H, W, 3] of any size -> uint8 [1, 3, S, S] (aspect kept, centred, grey padding), scale, pads."""
-        H, W = int(image.shape[0]), int(image.shape[1])
-        scale = float(self.S) / float(max(H, W))
-        nh = max(1, min(self.S, int(round(H * scale))))
-        nw = max(1, min(self.S, int(round(W * scale))))
-        x = image.permute(2, 0, 1).unsqueeze(0).float()
-        if nh != H or nw != W:
-            x = F.interpolate(x, size=[nh, nw], mode="bilinear", align_corners=False, antialias=True)
-        pad_y = (self.S - nh) // 2
-        pad_x = (self.S - nw) // 2
-        canvas = torch.full([1, 3, self.S, self.S], 114.0, device=image.device)
-        canvas[:, :, pad_y:pad_y + nh, pad_x:pad_x + nw] = x
-        return canvas.round().clamp(0, 255).to(torch.uint8), scale, float(pad_x), float(pad_y)
+        """uint8 [H, W, 3] of any size -> uint8 [1, 3, S, S] (``lgdkit.model.letterbox``), scale, pads."""
+        return letterbox(image, self.S)
 
     def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float, H: int, W: int) -> Tensor:
         """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox).
@@ -506,14 +530,13 @@ class LGDCore(nn.Module):
         out[..., 3] = grasps[..., 3] / scale
         return out
 
-    def attention_image(self, attn: Tensor, H: int, W: int, scale: float, pad_x: float, pad_y: float) -> Tensor:
+    def attention_image(self, attn: Tensor, H: int, W: int) -> Tensor:
         """Patch attention [N] -> [H, W] over the original image, scaled to [0, 1]."""
         g = self.head.grid
         a = attn.reshape(1, 1, g, g)
         a = F.interpolate(a, size=[self.S, self.S], mode="bilinear", align_corners=False)
-        nh = max(1, min(self.S, int(round(H * scale))))
-        nw = max(1, min(self.S, int(round(W * scale))))
-        a = a[:, :, int(pad_y):int(pad_y) + nh, int(pad_x):int(pad_x) + nw]
+        _, nh, nw, px, py = letterbox_fit(H, W, self.S)
+        a = a[:, :, py:py + nh, px:px + nw]
         a = F.interpolate(a, size=[H, W], mode="bilinear", align_corners=False)[0, 0]
         return a / a.max().clamp(min=1e-12)
 
@@ -539,11 +562,12 @@ class LGDCore(nn.Module):
         return self.head.generate(patches, tokens, mask, seed, steps, samples, ddpm)
 
     def decode(self, x0: Tensor, scores: Tensor) -> Tensor:
-        """[K, 6] vectors + [K] scores -> [K, 6] model-pixel grasps (x, y, w, h, θ, score), best first."""
-        g = self.codec.decode(x0)
-        out = torch.cat([g, scores.unsqueeze(-1)], dim=-1)
-        order = torch.argsort(scores, descending=True)
-        return out[order]
+        """[..., K, 6] vectors + [..., K] scores -> [..., K, 6] model-pixel grasps (x, y, w, h, θ, score), best
+        first along K; equal scores keep their sample order (so the first is ``scores.argmax(-1)``'s). The one
+        decode-and-rank of predict, export and evaluation."""
+        out = torch.cat([self.codec.decode(x0), scores.unsqueeze(-1)], dim=-1)
+        order = torch.sort(scores, dim=-1, descending=True, stable=True)[1]
+        return torch.gather(out, -2, order.unsqueeze(-1).expand(out.shape))
 
     @torch.jit.export
     def infer_tokens(self, image: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
@@ -554,7 +578,7 @@ class LGDCore(nn.Module):
         patches = self.encode_image(img)
         x0, scores, attn = self.sample(patches, tokens, mask, seed, steps, samples, ddpm)
         grasps = self.to_original(self.decode(x0[0], scores[0]), scale, pad_x, pad_y, H, W)
-        return grasps, self.attention_image(attn[0], H, W, scale, pad_x, pad_y)
+        return grasps, self.attention_image(attn[0], H, W)
 
     @torch.jit.export
     def infer(self, image: Tensor, prompt: str, seed: int, steps: int, samples: int,
@@ -590,7 +614,7 @@ class LGD(nn.Module):
         self.cfg = cfg
         vision, tok, enc, text_dim = build_encoders(cfg, text_weights)
         self.core = LGDCore(cfg, vision, tok, enc, text_dim)
-        self._prompt_cache: dict = {}
+        self.prompt_cache = PromptCache()  # per prompt: token states [L, Dt] on the CPU
         self.stage = "all"  # what forward() trains: all (the model's losses) | scorer (``score_loss``)
 
     # -- which parameters are trained / saved --
@@ -617,12 +641,11 @@ class LGD(nn.Module):
     # -- encoders with caching (python side) --
     @torch.no_grad()
     def encode_prompts(self, prompts: List[str]) -> Tuple[Tensor, Tensor]:
-        """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once."""
-        missing = [p for p in dict.fromkeys(prompts) if p not in self._prompt_cache]
-        for p in missing:
-            tokens, _ = self.core.encode_prompt(p)
-            self._prompt_cache[p] = tokens[0].cpu()
-        seqs = [self._prompt_cache[p] for p in prompts]
+        """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once (and
+        kept in ``prompt_cache``)."""
+        encoded = {p: self.prompt_cache.get(p, lambda q: self.core.encode_prompt(q)[0][0].cpu())
+                   for p in dict.fromkeys(prompts)}
+        seqs = [encoded[p] for p in prompts]
         L = max(s.shape[0] for s in seqs)
         tokens = torch.zeros(len(seqs), L, seqs[0].shape[-1])
         mask = torch.zeros(len(seqs), L, dtype=torch.bool)

@@ -8,6 +8,7 @@ dataset a sample came from, ``Sample.source``). ``evaluate`` is ``lgdkit eval``.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import logging
 import time
@@ -92,33 +93,74 @@ def sample_outcomes(model, prep, reader, steps: int = 10, samples: int = 8, samp
     top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size,
                                    **({} if index is None else {"index": index}))
     elapsed = time.perf_counter() - t0
-    heldout = set(getattr(reader, "heldout_templates", None) or [])
-    scenes = getattr(reader, "scenes", None)
-    seg_cache: dict = {}
     outcomes = []
+    seg_cache: dict = {}
     for i in range(len(prep)):
-        s = reader[i]
-        ok = bool(grasp_success(top1[i, :5], prep.gt_all[i]))
-        hit = wrong = None
-        if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
-            if s.scene_id not in seg_cache:
-                seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
-            obj = seg_cache[s.scene_id]
-            scale, px, py = prep.letterbox[prep.image_index[i]]
-            x = int(np.clip((top1[i, 0] - px) / scale, 0, obj.shape[1] - 1))
-            y = int(np.clip((top1[i, 1] - py) / scale, 0, obj.shape[0] - 1))
-            hit = int(obj[y, x])
-            wrong = bool(hit >= 0 and hit != s.target.object_id)
-        kind = None if ok else failure_kind(top1[i, :5], prep.gt_all[i], hit, s.target.object_id)
         scale, px, py = prep.letterbox[prep.image_index[i]]
         g = top1[i].astype(np.float64)
         grasp = [float(v) for v in ((g[0] - px) / scale, (g[1] - py) / scale, g[2] / scale, g[3] / scale, g[4], g[5])]
-        outcomes.append({"index": int(i if index is None else index[i]), "split": "base" if s.split == "base" else
-                         "new", "success": ok, "any_of_k": bool(success_any(every[i], prep.gt_all[i]).any()),
-                         "source": s.source, "heldout": bool(s.template is not None and s.template in heldout),
-                         "wrong_object": wrong, "failure": kind, "grasp": grasp})
+        place = int(i if index is None else index[i])
+        outcomes.append(_outcome(reader, i, place, top1[i, :5], every[i], prep.gt_all[i], grasp, seg_cache))
         if details is not None:
-            details.append({"index": i, "success": ok, "failure": kind, "grasp": grasp})
+            details.append({"index": i, "success": outcomes[-1]["success"], "failure": outcomes[-1]["failure"],
+                            "grasp": grasp})
+    return outcomes, elapsed
+
+
+def _outcome(reader, i: int, place: int, top, every, gts, grasp: list, seg_cache: dict) -> dict:
+    """The outcome of sample ``reader[i]`` (``sample_outcomes``): ``top`` [5] its top-1 grasp, ``every`` [K, 5]
+    all K, ``gts`` [M, 5] every ground-truth grasp, in one frame (the paper's test is the same in any frame
+    that scales both axes alike); ``grasp`` the top-1 [x, y, w, h, theta, score] in the original image's
+    pixels, where the segmentation is read at its centre. ``seg_cache``: scene id -> object ids, filled here."""
+    s = reader[i]
+    ok = bool(grasp_success(top, gts))
+    hit = wrong = None
+    scenes = getattr(reader, "scenes", None)
+    if scenes is not None and s.scene_id in scenes and s.target.object_id >= 0:
+        if s.scene_id not in seg_cache:
+            seg_cache[s.scene_id] = decode_seg(read_seg(reader.root / scenes[s.scene_id]["seg"]))[0]
+        obj = seg_cache[s.scene_id]
+        x = int(np.clip(grasp[0], 0, obj.shape[1] - 1))
+        y = int(np.clip(grasp[1], 0, obj.shape[0] - 1))
+        hit = int(obj[y, x])
+        wrong = bool(hit >= 0 and hit != s.target.object_id)
+    heldout = getattr(reader, "heldout_templates", None) or ()
+    return {"index": place, "split": "base" if s.split == "base" else "new", "success": ok,
+            "any_of_k": bool(success_any(every, gts).any()), "source": s.source,
+            "heldout": bool(s.template is not None and s.template in heldout), "wrong_object": wrong,
+            "failure": None if ok else failure_kind(top, gts, hit, s.target.object_id), "grasp": grasp}
+
+
+def query_outcomes(model, reader, steps: int | None = None, samples: int | None = None, sampler: str = "ddim",
+                   seed: int = 0, details: list | None = None, index: np.ndarray | None = None,
+                   show_progress: bool = True) -> tuple[list[dict], float]:
+    """= ``sample_outcomes``, one query at a time through ``model.predict(image, prompt, ...)``, the API that
+    ``lgdkit detect`` and the robot loop call: the image as read from its file, the prompt as text, the noise
+    seed ``seed`` + the sample's place in the whole dataset, the grasps in the original image's pixels. Works
+    for an eager model and for a TorchScript export (``lgdkit.load_model("lgd.ts")``) alike; with the same
+    seeds they draw the same noise, so the two figures differ by the export's arithmetic only. The seconds
+    returned are the predict() calls' (image decoding excluded)."""
+    from lgdkit.imageio import read_image
+    from lgdkit.logutil import progress
+
+    index = np.arange(len(reader)) if index is None else np.asarray(index, dtype=np.int64)
+    outcomes: list = []
+    seg_cache: dict = {}
+    elapsed = 0.0
+    for i in progress(range(len(reader)), total=len(reader), desc="eval", unit="query",
+                      disable=not show_progress or None):
+        s = reader[i]
+        image = read_image(s.image)
+        t0 = time.perf_counter()
+        g = np.asarray(model.predict(image, s.prompt, samples=samples, steps=steps, seed=seed + int(index[i]),
+                                     sampler=sampler).grasps, dtype=np.float32)  # [K, 6], best first
+        elapsed += time.perf_counter() - t0
+        grasp = [float(v) for v in g[0].astype(np.float64)]
+        outcomes.append(_outcome(reader, i, int(index[i]), g[0, :5], g[:, :5],
+                                 np.asarray(s.grasps, np.float32).reshape(-1, 5), grasp, seg_cache))
+        if details is not None:
+            details.append({"index": i, "success": outcomes[-1]["success"], "failure": outcomes[-1]["failure"],
+                            "grasp": grasp})
     return outcomes, elapsed
 
 
@@ -170,8 +212,17 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
              sampler: str = "ddim", seed: int = 0, format: str | None = None, limit: int | None = None,
              empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
              show_progress: bool = True, out: str | None = None, shard: tuple | str | None = None,
-             batch_size: int = 64) -> dict:
-    """Evaluate ``model`` (a loaded LGD, 'default' or a checkpoint path) on the dataset at ``data``.
+             batch_size: int = 64, per_query: bool = False, precision: str = "fp32") -> dict:
+    """Evaluate ``model`` (a loaded LGD, 'default', a checkpoint path or a TorchScript export ``.ts``) on the
+    dataset at ``data``.
+
+    ``per_query``: run each query through ``model.predict`` (``query_outcomes``: what detect and the robot
+    loop run, one query at a time) instead of the batched sampler over prepared features; a ``.ts`` export
+    (a model with ``predict()`` only) is always evaluated so. Both modes seed the noise by the sample's place
+    (batched: per batch), so a per-query figure of an export is comparable with the per-query figure of the
+    eager model it came from, not with the batched one. ``precision`` (fp32 | bf16 | int8): evaluate the
+    eager model with that precision's Linear layers (``lgdkit.export.with_precision``, the arithmetic of
+    ``lgdkit export --precision``), so a precision's accuracy cost is measured batched, on cached features.
 
     ``out``: a folder for the pictures (``lgdkit.figures``): ``failures.png`` (the top-1 outcome breakdown)
     and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the
@@ -190,43 +241,64 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     if shard is not None and out is not None:
         raise InputError("--out draws the pictures of a whole run: give it to no shard (pictures of merged shards "
                          "are not drawn).")
-    if isinstance(model, str):
+    loaded_here = isinstance(model, str)
+    if loaded_here:
         from lgdkit.model.io import load_model
 
         name = model
         model = load_model(model, device=device, text_weights=text_weights)
     else:
         name = getattr(model, "model_dir", "in-memory")
+    per_query = per_query or not hasattr(model, "core")  # a TorchScript export has predict() only
+    if precision != "fp32":
+        from lgdkit.export import with_precision
+
+        if not hasattr(model, "core"):
+            raise InputError(f"{name} is an export: its precision was chosen by `lgdkit export --precision`; "
+                             "--precision applies to a checkpoint.")
+        if not loaded_here:
+            model = copy.deepcopy(model)  # the caller's model keeps its layers
+        model.core = with_precision(model.core, precision)
+    if per_query and empty_prompt:
+        raise InputError("--empty-prompt is an ablation of the batched evaluation: it does not run query by query "
+                         "(--per-query, or a .ts export).")
     reader = open_dataset(data, format)
     if limit:
         reader = Subset(reader, range(min(limit, len(reader))))
     steps, samples = steps or model.cfg.steps, samples or model.cfg.samples
+
+    def outcomes_of(reader, index=None, details=None):
+        if per_query:
+            return query_outcomes(model, reader, steps, samples, sampler, seed, details, index, show_progress)
+        prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
+        return sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size, details, index)
+
+    settings = {"model": str(name), "data": str(data), "steps": steps if sampler == "ddim" else model.cfg.T,
+                "samples": samples, "sampler": sampler, "seed": seed, "empty_prompt": empty_prompt,
+                "batch_size": batch_size, **({"per_query": True} if per_query else {}),
+                **({"precision": precision} if precision != "fp32" else {})}
     if shard is not None:
         n_total = len(reader)
         ids = hashlib.sha256("\n".join(reader[i].id for i in range(n_total)).encode()).hexdigest()
         index = np.array([i for i in range(n_total) if batch_in_shard(i, batch_size, shard)], dtype=np.int64)
-        reader = Subset(reader, index.tolist())
-        prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
-        outcomes, elapsed = sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size,
-                                            index=index)
-        settings = {"model": str(name), "data": str(data), "sample_ids_sha256": ids, "n_samples": n_total,
-                    "steps": steps if sampler == "ddim" else model.cfg.T, "samples": samples, "sampler": sampler,
-                    "seed": seed, "empty_prompt": empty_prompt, "batch_size": batch_size}
-        return {"shard": {"index": shard[0], "count": shard[1]}, "settings": settings, "outcomes": outcomes,
+        outcomes, elapsed = outcomes_of(Subset(reader, index.tolist()), index)
+        return {"shard": {"index": shard[0], "count": shard[1]},
+                "settings": {**settings, "sample_ids_sha256": ids, "n_samples": n_total}, "outcomes": outcomes,
                 "elapsed_s": elapsed}
-    prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
     details: list | None = [] if out is not None else None
-    res = score_prepared(model, prep, reader, steps, samples, sampler, seed, batch_size, details=details)
-    res.update(model=str(name), data=str(data), empty_prompt=empty_prompt)
+    outcomes, elapsed = outcomes_of(reader, details=details)
+    res = {**summarize(outcomes), **{k: settings[k] for k in ("steps", "samples", "sampler")},
+           "ms_per_query": round(1e3 * elapsed / max(1, len(outcomes)), 2), "per_query": per_query}
+    res.update(model=str(name), data=str(data), empty_prompt=empty_prompt, precision=precision)
     if out is not None:
         from lgdkit.figures import evaluation_figures
 
-        res["figures"] = evaluation_figures(res, details, reader, prep, out)
+        res["figures"] = evaluation_figures(res, details, reader, out)
     return res
 
 
 SHARD_SETTINGS_COMPARED = ("sample_ids_sha256", "n_samples", "model", "steps", "samples", "sampler", "seed",
-                           "empty_prompt", "batch_size")
+                           "empty_prompt", "batch_size", "per_query", "precision")
 """What the shards of one evaluation must agree on (the data folder's path may differ between machines)."""
 
 
@@ -290,4 +362,5 @@ def merge_shards(records: list) -> dict:
     elapsed = sum(float(rec.get("elapsed_s") or 0.0) for _, rec in named)
     return {**summarize(outcomes), "steps": settings["steps"], "samples": settings["samples"],
             "sampler": settings["sampler"], "ms_per_query": round(1e3 * elapsed / max(1, len(outcomes)), 2),
+            "per_query": bool(settings.get("per_query")), "precision": settings.get("precision", "fp32"),
             "model": settings["model"], "data": settings["data"], "empty_prompt": settings["empty_prompt"]}

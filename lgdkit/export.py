@@ -149,6 +149,7 @@ def with_precision(core: nn.Module, precision: str) -> nn.Module:
         from torch.ao.quantization import default_dynamic_qconfig, quantize_dynamic
 
         core = quantize_dynamic(core, {n: default_dynamic_qconfig for n in names}, dtype=torch.qint8)
+    core.precision = precision  # read by caches of what the core computes (lgdkit.prepare's prompt cache)
     return core
 
 
@@ -398,10 +399,31 @@ class ExportedPredictor:
     """``predict(image, prompt, ...)`` over a TorchScript export, so detect and the robot loop can use one."""
 
     def __init__(self, path):
+        import dataclasses
+
+        from lgdkit.model.config import LGDConfig, check_sampling
+
         self.module, self.meta = load_exported(path)
         self.model_dir = str(path)
-        self._samples = int(self.meta["export"].get("samples") or self.meta["config"]["samples"])
+        cfg = LGDConfig.from_dict(self.meta["config"], where=f"the config.json inside {path}")
+        export = self.meta["export"]
+        self._samples, steps, self.sampler = check_sampling(cfg, export.get("samples"), export.get("steps"),
+                                                            export.get("sampler"))
+        # what this artifact runs (its K and steps are baked in): the config eval and detect read defaults from
+        self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps)
         self._prompt_cache: dict = {}
+
+    def check_settings(self, samples=None, steps=None, sampler=None) -> None:
+        """InputError (one sentence) when a caller asks for sampler settings other than the ones baked into the
+        artifact: K, the DDIM steps and the sampler are constants of the exported graph."""
+        asked = {"--samples": (samples, self._samples), "--steps": (steps, self.cfg.steps),
+                 "--sampler": (sampler, self.sampler)}
+        if self.sampler == "ddpm":  # DDPM runs all T steps whatever the steps setting
+            asked.pop("--steps")
+        for flag, (want, baked) in asked.items():
+            if want is not None and want != baked:
+                raise InputError(f"{self.model_dir} was exported with {flag} {baked}; re-export it with "
+                                 f"`lgdkit export {flag} {want}`, or leave {flag} out.")
 
     def encode_prompt(self, prompt: str):
         """The prompt's encoding by the artifact, kept for the next calls with the same prompt (older exports,
@@ -419,6 +441,7 @@ class ExportedPredictor:
                 prompt_cache=None):
         from lgdkit.model.lgd import Prediction
 
+        self.check_settings(samples, steps, sampler)
         t0 = time.perf_counter()
         img = torch.as_tensor(np.ascontiguousarray(image))
         seed = 0 if seed is None else int(seed)

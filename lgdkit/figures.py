@@ -156,7 +156,7 @@ def calibration_residuals(report: dict, out: str | os.PathLike) -> Path:
     return _save(fig, out)
 
 
-def evaluation_figures(res: dict, details: list, reader, prep, out_dir: str | os.PathLike,
+def evaluation_figures(res: dict, details: list, reader, out_dir: str | os.PathLike,
                        per_side: int = 4) -> dict:
     """``lgdkit eval --out DIR``: ``failures.png`` (:func:`failure_breakdown`) and ``samples.png``, the
     ``per_side`` most confident successes (best) and most confident failures (worst: the score was high and

@@ -243,7 +243,11 @@ def prepare(reader, model, max_grasps: int = 32, cache_dir: str | os.PathLike | 
 
     # prompts: encode each unique prompt once (cached on disk beside the features: MiniLM is frozen)
     plist = list(puniq)
-    h = hashlib.sha1(json.dumps([model.cfg.text, model.cfg.text_max_len, plist]).encode()).hexdigest()[:16]
+    key = [model.cfg.text, model.cfg.text_max_len, plist]
+    precision = getattr(model.core, "precision", "fp32")  # lgdkit.export.with_precision: bf16/int8 text layers
+    if precision != "fp32":
+        key.append(precision)  # fp32 keeps the keys of the caches written before precisions existed
+    h = hashlib.sha1(json.dumps(key).encode()).hexdigest()[:16]
     pcache = (Path(cache_dir) if cache_dir else dataset_cache_dir(reader.root)) / f"prompts_{h}.pt"
     if pcache.exists():
         d = torch.load(pcache, weights_only=True)

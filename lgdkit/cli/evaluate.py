@@ -13,7 +13,9 @@ and its wrong_object_seen / wrong_object_unseen, heldout_templates, any_of_k (so
 succeeds: the ranking's headroom), failures {wrong_object, no_object, angle, placement} (why the top-1
 failed, fractions of all samples: success + failures = 1), per_source {source: {n, success, any_of_k}} (top-1
 and any-of-K success per public dataset a sample came from, from a prompts.json sidecar; {} when no sample
-names one), steps, samples, sampler, ms_per_query.
+names one), steps, samples, sampler, ms_per_query, per_query (the queries ran one at a time through the model's
+predict(): --per-query, or a .ts export, whose K, steps and sampler are the ones it was exported with),
+precision (--precision: the Linear layers' arithmetic, as `lgdkit export --precision`).
 
 --shard K/N evaluates the batches b (of --batch-size samples, in dataset order) with b % N == K and prints
 the shard's record (JSON: per-sample outcomes); --merge combines the N records into the figures of one run:
@@ -46,6 +48,11 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="evaluate shard K of N only and print its record as JSON (combine with --merge)")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                    help="combine the records of all N shards into the figures of one run (no model is run)")
+    p.add_argument("--per-query", action="store_true",
+                   help="run each query through the model's predict(), one at a time (what detect and the robot "
+                        "loop run; always so for a .ts export): compare an export with its eager model this way")
+    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "int8"],
+                   help="evaluate a checkpoint with the Linear layers of `lgdkit export --precision` (default fp32)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -84,11 +91,13 @@ def run(args) -> int:
         res = evaluate(args.model, args.data, steps=args.steps, samples=args.samples, sampler=args.sampler,
                        seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
                        text_weights=args.text_weights, device=args.device, show_progress=not args.quiet,
-                       out=args.out, shard=args.shard, batch_size=args.batch_size)
+                       out=args.out, shard=args.shard, batch_size=args.batch_size, per_query=args.per_query,
+                       precision=args.precision)
     if args.json or args.shard is not None:
         print_json(res)
         return 0
-    print(f"model {res['model']} on {res['data']} ({res['sampler']}, {res['steps']} steps, K={res['samples']})")
+    print(f"model {res['model']} on {res['data']} ({res['sampler']}, {res['steps']} steps, K={res['samples']}"
+          + (", one query at a time" if res.get("per_query") else "") + ")")
     print(f"  seen   {_fmt(res['seen'])}  (n={res['n_seen']})")
     print(f"  unseen {_fmt(res['unseen'])}  (n={res['n_unseen']})")
     print(f"  H      {_fmt(res['H'])}")

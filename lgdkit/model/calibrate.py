@@ -82,6 +82,9 @@ def calibrate(model="default", data: str = "", out: str = "", format: str | None
     name = model
     if isinstance(model, str):
         model = load_model(model)
+    if not hasattr(model, "core"):
+        raise InputError(f"{name} is a TorchScript export: calibrate the checkpoint it was exported from, then "
+                         "export that.")
     if not (model.cfg.head == "lgd" and model.cfg.score_head):
         raise InputError(f"{name} has no learned ranking (score_head) to calibrate.")
     reader = open_dataset(data, format)

@@ -36,10 +36,11 @@ from lgdkit.errors import InputError, ModelFileError
 
 log = logging.getLogger(__name__)
 EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
-# Self-check tolerance (max |artifact - eager twin|, pixels) per precision. The twin is the eager model with the
-# same precision applied, so the check is the export's fidelity; what the precision costs against fp32 is
-# measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's conv-bn folding,
-# and the ten sampler steps amplify that, hence the looser bound.
+# Self-check tolerance (``grasp_set_distance(artifact, eager twin)``, pixels) per precision. The twin is the
+# eager model with the same precision applied, so the check is the export's fidelity; what the precision costs
+# against fp32 is measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's
+# conv-bn folding, and the ten sampler steps amplify that (0.44 px measured on the default model in bf16),
+# hence the looser bound.
 PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 1.0}
 METHODS = ("infer", "attention", "encode_prompt", "infer_tokens")
 
@@ -251,8 +252,9 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
     """Script, freeze, save (atomically), reload and check the artifact against the eager model.
 
     ``precision``: fp32 | bf16 | int8 (:func:`with_precision`); the check compares with the eager model at the
-    same precision, within ``tolerance_px`` (default: ``PRECISIONS[precision]``), and reports the max |diff|
-    from the fp32 eager model too (``max_abs_diff_vs_fp32``). Returns a report with the artifact path, size,
+    same precision, within ``tolerance_px`` (default: ``PRECISIONS[precision]``) by ``grasp_set_distance`` (the
+    rows paired whatever their order), and reports that distance from the fp32 eager model too
+    (``max_abs_diff_vs_fp32``). Returns a report with the artifact path, size,
     the differences and timings. Raises ``ModelFileError`` when the reloaded artifact differs from its eager
     twin above the tolerance.
     """
@@ -338,10 +340,40 @@ def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red b
             f"cmake --build {build} -j 2 && {run}")
 
 
+def grasp_set_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """How far apart two sets of grasp rows ``[K, 6]`` (x, y, w, h, θ, score) are, whatever their order: the
+    largest entry-wise |difference| (θ modulo π) over a one-to-one pairing of the rows, each step pairing the
+    two closest rows left (a valid pairing, so the figure bounds the best pairing's from above).
+
+    The rows are sorted by score, and scores that tie or nearly tie (common in bf16 and int8, and possible in
+    fp32) may come out in either order: compared row by row, two such exports differ by the distance between
+    two different grasps (31 px measured on the default model in bf16) although each grasp is where the other
+    put it (0.44 px). Shapes must match."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"grasp sets of shapes {a.shape} and {b.shape} cannot be paired")
+    if a.size == 0:
+        return 0.0
+    diff = np.abs(a[:, None, :] - b[None, :, :])
+    diff[..., 4] = np.abs(np.remainder(a[:, None, 4] - b[None, :, 4] + np.pi / 2, np.pi) - np.pi / 2)
+    cost = diff.max(-1)
+    worst, left = 0.0, len(a)
+    free_a, free_b = np.ones(len(a), bool), np.ones(len(b), bool)
+    for flat in np.argsort(cost, axis=None, kind="stable"):
+        i, j = divmod(int(flat), len(b))
+        if free_a[i] and free_b[j]:
+            worst = max(worst, float(cost[i, j]))
+            free_a[i] = free_b[j] = False
+            left -= 1
+            if not left:
+                break
+    return worst
+
+
 def _save_and_check(scripted, tmp, extra, model, twin, cfg, check_prompt, samples, steps, sampler, tolerance_px,
                     t0) -> tuple[float, float, float]:
     """Save the artifact to ``tmp`` and check the reloaded bytes against its eager twin (the core at the same
-    precision): (max |diff| to the twin, max |diff| to the fp32 eager model, seconds)."""
+    precision): (``grasp_set_distance`` to the twin, to the fp32 eager model, seconds)."""
     torch.jit.save(scripted, tmp, _extra_files=extra)
     script_s = time.perf_counter() - t0
     # self-check on the saved bytes, before the artifact replaces anything
@@ -356,8 +388,8 @@ def _save_and_check(scripted, tmp, extra, model, twin, cfg, check_prompt, sample
         fp32 = model.predict(img, check_prompt, samples=samples, steps=steps, seed=seed, sampler=sampler).grasps
         if got.shape != want.shape:
             raise ModelFileError(f"export check failed: artifact returned {got.shape}, eager {want.shape}.")
-        worst = max(worst, float(np.abs(got - want).max()))
-        worst_fp32 = max(worst_fp32, float(np.abs(got - fp32).max()))
+        worst = max(worst, grasp_set_distance(got, want))
+        worst_fp32 = max(worst_fp32, grasp_set_distance(got, fp32))
     if not worst <= tolerance_px:
         raise ModelFileError(f"export check failed: artifact differs from the eager model by {worst:.3g} "
                              f"(tolerance {tolerance_px}).")

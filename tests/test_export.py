@@ -7,6 +7,8 @@ from typing import Tuple
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lgdkit.errors import InputError, ModelFileError
 from lgdkit.export import export_model, load_exported, sample_image
@@ -54,6 +56,21 @@ def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32
     else:
         assert any(isinstance(c, torch.Tensor) and c.dtype == torch.bfloat16 for c in consts)
     assert rep["max_abs_diff_vs_fp32"] > 0  # the precision changed the arithmetic, not only the label
+    # the frozen artifact (bf16 constants, int8 packed weights) loads in a fresh process with torch alone (no
+    # lgdkit import registers anything) and computes what the export's own check computed
+    import subprocess
+    import sys
+
+    code = ("import sys, torch; m = torch.jit.load(sys.argv[1]); torch.set_num_threads(1); "
+            "img = (torch.arange(50 * 70 * 3) % 251).to(torch.uint8).reshape(50, 70, 3); "
+            "print(m(img, 'grasp the green mug', 2).tolist())")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "lgd.ts")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    img = (torch.arange(50 * 70 * 3) % 251).to(torch.uint8).reshape(50, 70, 3)
+    with torch.no_grad():
+        want = module(img, "grasp the green mug", 2)
+    np.testing.assert_allclose(np.array(json.loads(done.stdout)), want.numpy(), atol=1e-4)
 
 
 def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_prompt_once(tiny_ckpt, tmp_path):
@@ -346,3 +363,37 @@ def test_a_ts_with_a_bad_embedded_config_is_refused(tmp_path):
     torch.jit.save(torch.jit.script(NaNGrasps()), path, _extra_files=extra)
     with pytest.raises(ModelFileError, match="'d_model' must be an integer"):
         load_exported(path)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.integers(0, 2**31 - 1), st.floats(0.0, 0.3))
+def test_grasp_set_distance_ignores_the_order_of_the_rows(k, seed, jitter):
+    """Rows whose scores tie may come out in either order: the self-check pairs them instead of reading them
+    in order, so a permuted, slightly moved copy is as far as the move (θ modulo π), not as two grasps."""
+    from lgdkit.export import grasp_set_distance
+
+    rng = np.random.default_rng(seed)
+    a = np.concatenate([rng.uniform(0, 200, (k, 4)), rng.uniform(-np.pi / 2, np.pi / 2, (k, 1)),
+                        rng.uniform(0, 1, (k, 1))], 1)
+    moved = a + rng.uniform(-jitter, jitter, a.shape)
+    moved[:, 4] = np.remainder(moved[:, 4] + np.pi / 2, np.pi) - np.pi / 2  # a θ near ±π/2 may wrap
+    b = moved[rng.permutation(k)]
+    assert grasp_set_distance(a, b) <= jitter + 1e-9
+    assert grasp_set_distance(a, a[::-1]) == 0.0
+    far = b.copy()
+    far[0, 0] += 50.0  # one grasp really elsewhere: whatever it is paired with, that pair's distance counts
+    nearest = np.abs(far[0, [0, 1, 2, 3, 5]] - a[:, [0, 1, 2, 3, 5]]).max(1).min()
+    assert grasp_set_distance(a, far) >= nearest - 1e-9
+    if k == 1:
+        assert grasp_set_distance(a, far) == pytest.approx(50.0, abs=jitter + 1e-9)
+
+
+def test_grasp_set_distance_reads_a_swap_of_tied_scores_as_no_difference():
+    from lgdkit.export import grasp_set_distance
+
+    a = np.array([[10, 10, 20, 8, 0.1, 0.9112], [60, 40, 20, 8, 0.2, 0.9112], [30, 30, 20, 8, 0.3, 0.5]])
+    b = a[[1, 0, 2]] + 0.01
+    assert np.abs(a - b).max() > 45  # what a row-by-row check read
+    assert grasp_set_distance(a, b) == pytest.approx(0.01)
+    with pytest.raises(ValueError):
+        grasp_set_distance(a, a[:2])

@@ -6,7 +6,7 @@ PIP := $(PY) -m pip
 # torch first and pinned: on these machines 2.13.0 is a CPU wheel on disk; unpinned it pulls a multi-GB CUDA build.
 TORCH_PIN ?= torch==2.13.0
 
-.PHONY: demo test test-ray lint venv default-model clean-venv
+.PHONY: demo test test-ray lint venv default-model clean-venv runner
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: venv lint
 test-ray: venv
 	$(PIP) install -q -e '.[dev,ray]'
 	$(VENV)/bin/pytest -q tests/test_engines.py
+
+# The C++ runner (export/build/lgd_runner) against the venv's libtorch; `lgdkit bench latency` times it when built.
+runner: venv
+	cmake -S export -B export/build -DPython3_EXECUTABLE=$(abspath $(PY))
+	cmake --build export/build -j 2
 
 demo: venv
 	$(PY) -m lgdkit.demo

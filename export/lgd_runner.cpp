@@ -1,6 +1,6 @@
 // lgd_runner: run an lgdkit TorchScript export on one image, without Python.
 //
-//   lgd_runner MODEL.ts IMAGE "PROMPT" [--seed N] [--top-k N] [--threads N]
+//   lgd_runner MODEL.ts IMAGE "PROMPT" [--seed N] [--top-k N] [--threads N] [--runs N [--warmup N]]
 //
 // Loads the artifact written by `lgdkit export` with libtorch, reads IMAGE (binary PPM/PGM always; PNG, JPEG,
 // BMP, TIFF, ... too when built with OpenCV), calls forward(image uint8 [H, W, 3], prompt, seed) -> [K, 6]
@@ -9,10 +9,15 @@
 //    "timing_ms": {...}}
 // Grasps are in the original image's pixels, best first. Errors a user can cause print one line on stderr
 // and exit 2 (as lgdkit does).
+//
+// --runs N (timing mode): after the first call, --warmup more untimed calls (default 1), then N timed calls of
+// forward (the prompt encoded each call) and, where the artifact has them, N of infer_tokens with the prompt
+// encoded once (encode_prompt): "latency_ms" gets their p50 / p95 (the percentiles of `lgdkit bench latency`).
 
 #include <ATen/Parallel.h>
 #include <torch/script.h>
 
+#include <algorithm>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -267,6 +272,30 @@ std::string ms(double v) {
   return os.str();
 }
 
+// The q-quantile of ``xs`` as lgdkit.bench._pct takes it: the sorted value at round(q * (n - 1)), rounding
+// half to even as Python's round() does.
+double percentile(std::vector<double> xs, double q) {
+  std::sort(xs.begin(), xs.end());
+  const auto i = static_cast<std::size_t>(std::nearbyint(q * static_cast<double>(xs.size() - 1)));
+  return xs[std::min(i, xs.size() - 1)];
+}
+
+template <typename F>
+std::vector<double> time_calls(F&& call, int64_t warmup, int64_t runs) {
+  for (int64_t i = 0; i < warmup; ++i) call();
+  std::vector<double> out;
+  for (int64_t i = 0; i < runs; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    call();
+    out.push_back(ms_since(t0));
+  }
+  return out;
+}
+
+std::string p50_p95(const std::vector<double>& xs) {
+  return "{\"p50\": " + ms(percentile(xs, 0.5)) + ", \"p95\": " + ms(percentile(xs, 0.95)) + "}";
+}
+
 int64_t parse_int(const std::string& flag, const char* value) {
   char* end = nullptr;
   const long long v = std::strtoll(value, &end, 10);
@@ -276,28 +305,34 @@ int64_t parse_int(const std::string& flag, const char* value) {
 
 int run(int argc, char** argv) {
   std::vector<std::string> positional;
-  int64_t seed = 0, top_k = -1, threads = 0;
+  int64_t seed = 0, top_k = -1, threads = 0, runs = 0, warmup = 1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "-h" || a == "--help") {
-      std::cout << "usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N]\n";
+      std::cout << "usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
+                   "[--runs N [--warmup N]]\n";
       return 0;
     }
-    if (a == "--seed" || a == "--top-k" || a == "--threads") {
+    if (a == "--seed" || a == "--top-k" || a == "--threads" || a == "--runs" || a == "--warmup") {
       if (i + 1 >= argc) throw UserError(a + " needs a value.");
       const int64_t v = parse_int(a, argv[++i]);
-      (a == "--seed" ? seed : a == "--top-k" ? top_k : threads) = v;
+      (a == "--seed" ? seed : a == "--top-k" ? top_k : a == "--threads" ? threads : a == "--runs" ? runs
+                                                                                     : warmup) = v;
     } else {
       positional.push_back(a);
     }
   }
   if (positional.size() != 3) {
-    throw UserError("usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N]");
+    throw UserError("usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
+                    "[--runs N [--warmup N]]");
   }
   const std::string& model_path = positional[0];
   const std::string& image_path = positional[1];
   const std::string prompt = validate_prompt(positional[2]);
   if (top_k == 0 || top_k < -1) throw UserError("--top-k must be at least 1.");
+  if (runs < 0 || runs > 100000 || warmup < 0 || warmup > 100000) {
+    throw UserError("--runs and --warmup must be between 0 and 100000.");
+  }
   if (threads > 0) at::set_num_threads(static_cast<int>(threads));
 
   const auto t_start = std::chrono::steady_clock::now();
@@ -328,6 +363,24 @@ int run(int argc, char** argv) {
     out = module.forward({image, prompt, seed}).toTensor();
   }
   const double forward_ms = ms_since(t0);
+  const double total_ms = ms_since(t_start);  // one query's figures, before any timing runs
+  std::string latency;
+  if (runs > 0) {
+    c10::InferenceMode guard;
+    torch::Tensor image = torch::from_blob(const_cast<uint8_t*>(img.rgb.data()), {img.height, img.width, 3},
+                                           torch::kUInt8);
+    const auto each = time_calls([&] { module.forward({image, prompt, seed}); }, warmup, runs);
+    latency = ", \"latency_ms\": {\"runs\": " + std::to_string(runs) + ", \"warmup\": " + std::to_string(warmup) +
+              ", \"threads\": " + std::to_string(at::get_num_threads()) + ", \"prompt_each_call\": " + p50_p95(each);
+    if (module.find_method("encode_prompt") && module.find_method("infer_tokens")) {
+      const auto enc = module.get_method("encode_prompt")({prompt}).toTuple();
+      auto infer_tokens = module.get_method("infer_tokens");
+      const auto cached = time_calls(
+          [&] { infer_tokens({image, enc->elements()[0], enc->elements()[1], seed}); }, warmup, runs);
+      latency += ", \"cached_prompt\": " + p50_p95(cached);
+    }
+    latency += "}";
+  }
   if (out.dim() != 2 || out.size(1) != 6) {
     throw UserError(model_path + " returned a tensor of shape " + std::to_string(out.dim()) +
                     "-D; an lgdkit export returns [K, 6].");
@@ -348,7 +401,7 @@ int run(int argc, char** argv) {
     s += "}";
   }
   s += "], \"timing_ms\": {\"read\": " + ms(read_ms) + ", \"load\": " + ms(load_ms) +
-       ", \"forward\": " + ms(forward_ms) + ", \"total\": " + ms(ms_since(t_start)) + "}}";
+       ", \"forward\": " + ms(forward_ms) + ", \"total\": " + ms(total_ms) + "}" + latency + "}";
   std::cout << s << std::endl;
   return 0;
 }

@@ -3,7 +3,8 @@
 ``latency``: per-query latency of the eager model vs the TorchScript export (cached prompt), DDIM-S (and, on
 request, the 1000-step DDPM sampler), the split between encoders, fusion and sampling with each stage's
 achieved GFLOP/s against the machine's peak (a matmul probe in the same run), the TorchScript export at each
-precision and over a short K x threads sweep, stream FPS with a fixed prompt, and the artifact size.
+precision and over a short K x threads sweep, the C++ runner on the same export and input (when built), stream
+FPS with a fixed prompt, and the artifact size.
 ``training``: training throughput (samples/s) of a preset on a dataset.
 """
 
@@ -107,7 +108,7 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                   prompt: str = "grasp the red mug by its handle", image=None, threads: int | None = None,
                   text_weights: str | None = None, ddpm: bool = False, ddpm_runs: int = 1, warmup: int = 1,
                   show_progress: bool = True, precisions: tuple = ("fp32", "bf16", "int8"),
-                  sweep_samples: tuple = (8,), sweep_threads: tuple = (1, 2)) -> dict:
+                  sweep_samples: tuple = (8,), sweep_threads: tuple = (1, 2), runner="auto") -> dict:
     """Latency figures in milliseconds (p50/p95), all measured in this one call on this machine.
 
     Each figure is ``runs`` timed calls after ``warmup`` untimed ones. ``ddpm``: also time the 1000-step DDPM
@@ -115,8 +116,11 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
     are None. ``torchscript_variants``: the export at each of ``precisions`` (K = the model's) and, in fp32, at
     each K of ``sweep_samples``, each timed with the prompt encoded per call and cached, at each thread count
     of ``sweep_threads``, round-robin so that the variants share the machine's load; ``best_threads`` is the
-    count with the lowest fp32 p50 at the model's K."""
-    from lgdkit.export import PRECISIONS, export_model, load_exported, sample_image
+    count with the lowest fp32 p50 at the model's K. ``runner``: the C++ runner binary ("auto": the one built
+    from the sources, ``make runner``, if any; None: none), timed in its own process (``--runs``) on the
+    first precision's export at the model's K, the same image, prompt and seed, at each thread count:
+    ``cpp_runner`` rows (None without a runner, ``cpp_runner_note`` says why)."""
+    from lgdkit.export import PRECISIONS, built_runner, export_model, load_exported, runner_latency, sample_image
     from lgdkit.model.io import load_model
 
     if runs < 1 or warmup < 0 or ddpm_runs < 1:
@@ -199,6 +203,16 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                     for (prec, k, how), xs in times.items():
                         table.append({"precision": prec, "samples": k, "threads": th, "prompt": how, **_p(xs)})
                 torch.set_num_threads(threads_run)
+                exe = built_runner() if runner == "auto" else runner
+                cpp, cpp_note = None, ("not asked for (runner None)" if runner is None else
+                                       "no C++ runner built: make runner")
+                if exe:
+                    bar.stage("C++ runner", 0)
+                    cpp = [{"precision": precisions[0], "samples": samples, "threads": th, "prompt": how, **fig}
+                           for th in sweep_threads
+                           for how, fig in runner_latency(exe, reports[(precisions[0], samples)]["artifact"], img,
+                                                          prompt, th, runs, warmup).items()]
+                    cpp_note = str(exe)
             rep = reports[(precisions[0], samples)]
             head = next(r for r in table if r["precision"] == rep["precision"] and r["samples"] == samples and
                         r["threads"] == threads_run and r["prompt"] == "prompt each call")
@@ -234,6 +248,7 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
         "peak_gflops_per_s": peak,
         "torchscript_variants": table,
         "best_threads": min(fp32_k, key=lambda r: r["p50_ms"])["threads"] if fp32_k else None,
+        "cpp_runner": cpp, "cpp_runner_note": cpp_note,
         "exports": [{"precision": p, "samples": k, "artifact_mb": r["artifact_mb"],
                      "max_abs_diff": r["max_abs_diff"], "tolerance": r["tolerance"],
                      "max_abs_diff_vs_fp32": r["max_abs_diff_vs_fp32"]} for (p, k), r in reports.items()],

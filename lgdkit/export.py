@@ -318,6 +318,44 @@ def write_ppm(path: str | os.PathLike, image: np.ndarray) -> Path:
     return path
 
 
+RUNNER_SOURCES = Path(__file__).resolve().parent.parent / "export"
+"""export/ of the lgdkit sources: the C++ runner's CMakeLists.txt and lgd_runner.cpp (absent in a wheel)."""
+
+
+def built_runner() -> Path | None:
+    """The C++ runner built from the sources (``make runner``: export/build/lgd_runner), or None."""
+    exe = RUNNER_SOURCES / "build" / "lgd_runner"
+    return exe if exe.is_file() and os.access(exe, os.X_OK) else None
+
+
+def runner_latency(runner, artifact, image: np.ndarray, prompt: str, threads: int, runs: int, warmup: int,
+                   seed: int = 0, timeout_s: float = 600.0) -> dict:
+    """p50 / p95 (ms) of the C++ runner on ``artifact``: its timing mode (``--runs``) on ``image`` (written
+    as a PPM beside the artifact) and ``prompt`` at ``threads`` threads, in a process of its own.
+    -> {"prompt each call": {"p50_ms", "p95_ms"}, "cached prompt": {...}}; ModelFileError (one sentence)
+    when the runner fails or prints something else."""
+    import subprocess
+
+    artifact = Path(artifact)
+    picture = write_ppm(artifact.with_name(artifact.stem + "_bench.ppm"), image)
+    cmd = [str(runner), str(artifact), str(picture), prompt, "--seed", str(seed), "--threads", str(threads),
+           "--runs", str(runs), "--warmup", str(warmup)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise ModelFileError(f"the C++ runner {runner} did not run ({err.__class__.__name__}).") from None
+    last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+    if done.returncode != 0:
+        raise ModelFileError(f"the C++ runner {runner} failed (exit {done.returncode}): {last[:200]}")
+    try:
+        lat = json.loads(done.stdout.strip().splitlines()[-1])["latency_ms"]
+    except (ValueError, IndexError, KeyError, TypeError):
+        raise ModelFileError(f"the C++ runner {runner} printed no latency_ms: rebuild it (`make runner`).") from None
+    names = {"prompt_each_call": "prompt each call", "cached_prompt": "cached prompt"}
+    return {names[k]: {"p50_ms": round(float(v["p50"]), 1), "p95_ms": round(float(v["p95"]), 1)}
+            for k, v in lat.items() if k in names}
+
+
 def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red block") -> str:
     """The command to build (if not built) and run the C++ runner on ``artifact``, as it runs on this machine:
     this interpreter's torch for cmake, and a PPM picture beside the artifact (a runner built without OpenCV
@@ -327,7 +365,7 @@ def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red b
 
     artifact = Path(artifact)
     picture = write_ppm(artifact.with_name(artifact.stem + "_sample.ppm"), sample_image(224))
-    src = Path(__file__).resolve().parent.parent / "export"
+    src = RUNNER_SOURCES
     run = f"{shlex.quote(str(src / 'build' / 'lgd_runner'))} {shlex.quote(str(artifact))} " \
           f"{shlex.quote(str(picture))} {shlex.quote(prompt)}"
     if not (src / "CMakeLists.txt").is_file():

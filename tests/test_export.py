@@ -159,7 +159,7 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     from lgdkit.bench import bench_latency
 
     r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm=True, ddpm_runs=1, threads=1,
-                      sweep_samples=(3,), sweep_threads=(2,))
+                      sweep_samples=(3,), sweep_threads=(2,), runner=None)
     for k in ("eager_p50_ms", "eager_uncached_p50_ms", "torchscript_p50_ms", "ddim_steps", "ddim_p50_ms",
               "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
         assert r[k] > 0, k
@@ -173,6 +173,7 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     assert cells == {(p, k, t, how) for p, k in [("fp32", 2), ("fp32", 3), ("bf16", 2), ("int8", 2)]
                      for t in (1, 2) for how in ("prompt each call", "cached prompt")}
     assert r["best_threads"] in (1, 2) and {e["precision"] for e in r["exports"]} == {"fp32", "bf16", "int8"}
+    assert r["cpp_runner"] is None and "not asked" in r["cpp_runner_note"]  # timed in tests/test_export_cpp.py
 
 
 @pytest.mark.slow
@@ -192,7 +193,7 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
     logging.getLogger("lgdkit.bench").setLevel(logging.INFO)
     try:
         r = bench.bench_latency(str(tiny_ckpt), steps=2, samples=2, threads=1, precisions=("fp32",),
-                                sweep_samples=(), sweep_threads=(1,))
+                                sweep_samples=(), sweep_threads=(1,), runner=None)
     finally:
         logging.getLogger("lgdkit.bench").removeHandler(handler)
     assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None

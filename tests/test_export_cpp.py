@@ -209,3 +209,42 @@ def test_runner_reads_the_picture_lgdkit_export_suggests(runner, artifact, tmp_p
     res = run_runner(runner, artifact, tmp_path / "lgd_sample.ppm", "grasp the red block")
     assert res.returncode == 0, (hint, res.stderr)
     assert len(json.loads(res.stdout)["grasps"]) == 5
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16", "int8"])
+def test_runner_times_a_frozen_export_at_each_precision_and_gives_pythons_grasps(runner, tmp_path, precision):
+    """The frozen artifact (bf16 constants, int8 packed weights) loads in libtorch as in Python, and the timing
+    mode reports p50 <= p95 for the prompt encoded each call and cached, after the one-shot line's grasps."""
+    from lgdkit.export import export_model
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(1)
+    ts = tmp_path / f"lgd_{precision}.ts"
+    export_model(LGD(make_config("tiny")), ts, steps=2, samples=3, precision=precision)
+    img = write_pnm(tmp_path / "scene.ppm", np.random.default_rng(3).integers(0, 256, (40, 56, 3)))
+    res = run_runner(runner, ts, img, "grasp the red mug", "--threads", 1, "--runs", 3, "--warmup", 1)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    want = python_json(ts, img, "grasp the red mug", 0, None)  # one thread (tests/conftest.py), as the runner
+    for g, w in zip(got["grasps"], want["grasps"], strict=True):
+        assert g == pytest.approx(w, abs=1e-3)
+    lat = got["latency_ms"]
+    assert (lat["runs"], lat["warmup"], lat["threads"]) == (3, 1, 1)
+    for how in ("prompt_each_call", "cached_prompt"):
+        assert 0 < lat[how]["p50"] <= lat[how]["p95"], how
+
+
+def test_bench_latency_times_the_runner_beside_torchscript(runner, tmp_path):
+    from lgdkit.bench import bench_latency
+    from lgdkit.model.config import make_config
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    r = bench_latency(LGD(make_config("tiny")), runs=2, warmup=1, steps=2, samples=2, threads=1,
+                      precisions=("fp32",), sweep_samples=(), sweep_threads=(1, 2), runner=runner,
+                      show_progress=False)
+    assert r["cpp_runner_note"] == str(runner)
+    cells = {(v["precision"], v["samples"], v["threads"], v["prompt"]) for v in r["cpp_runner"]}
+    assert cells == {("fp32", 2, t, how) for t in (1, 2) for how in ("prompt each call", "cached prompt")}
+    assert all(0 < v["p50_ms"] <= v["p95_ms"] for v in r["cpp_runner"])

@@ -209,7 +209,7 @@ def score_prepared(model, prep, reader, steps: int = 10, samples: int = 8, sampl
 
 
 def evaluate(model="default", data: str = "", steps: int | None = None, samples: int | None = None,
-             sampler: str = "ddim", seed: int = 0, format: str | None = None, limit: int | None = None,
+             sampler: str | None = None, seed: int = 0, format: str | None = None, limit: int | None = None,
              empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
              show_progress: bool = True, out: str | None = None, shard: tuple | str | None = None,
              batch_size: int = 64, per_query: bool = False, precision: str = "fp32") -> dict:
@@ -265,7 +265,8 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     reader = open_dataset(data, format)
     if limit:
         reader = Subset(reader, range(min(limit, len(reader))))
-    steps, samples = steps or model.cfg.steps, samples or model.cfg.samples
+    # None: the model's own (an export's are the ones it was made with)
+    steps, samples, sampler = steps or model.cfg.steps, samples or model.cfg.samples, sampler or model.cfg.sampler
 
     def outcomes_of(reader, index=None, details=None):
         if per_query:

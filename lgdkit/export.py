@@ -480,7 +480,7 @@ class ExportedPredictor:
         self._samples, steps, self.sampler = check_sampling(cfg, export.get("samples"), export.get("steps"),
                                                             export.get("sampler"))
         # what this artifact runs (its K and steps are baked in): the config eval and detect read defaults from
-        self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps)
+        self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps, sampler=self.sampler)
         self._prompt_cache: dict = {}
 
     def check_settings(self, samples=None, steps=None, sampler=None) -> None:

@@ -31,7 +31,8 @@ def register(sub, verb: str, help_text: str) -> None:
     add_format_arg(p)
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     p.add_argument("--samples", type=int, default=None, help="grasp samples K per query (default: the model's)")
-    p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"], help="ddpm runs all T steps")
+    p.add_argument("--sampler", default=None, choices=["ddim", "ddpm"],
+                   help="ddpm runs all T steps (default: the model's, ddim; an export's is the one it was made with)")
     p.add_argument("--seed", type=int, default=0, help="sampler noise seed (default 0)")
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
     p.add_argument("--empty-prompt", action="store_true", help="ablation: replace every prompt by ''")

@@ -39,9 +39,10 @@ EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
 # Self-check tolerance (``grasp_set_distance(artifact, eager twin)``, pixels) per precision. The twin is the
 # eager model with the same precision applied, so the check is the export's fidelity; what the precision costs
 # against fp32 is measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's
-# conv-bn folding, and the ten sampler steps amplify that (0.44 px measured on the default model in bf16),
-# hence the looser bound.
-PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 1.0}
+# conv-bn folding, and the ten sampler steps amplify that (0.44 px measured on the default model in bf16); dynamic
+# int8 takes each activation's quantisation scale from its range, which those changes move: 3-4 px measured
+# (lower bounds), as far as int8 itself moves grasps from fp32 (5.5 px), hence its bound.
+PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 8.0}
 METHODS = ("infer", "attention", "encode_prompt", "infer_tokens")
 
 

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lgdkit.errors import InputError, ModelFileError
-from lgdkit.export import export_model, load_exported, sample_image
+from lgdkit.export import PRECISIONS, export_model, load_exported, sample_image
 from lgdkit.model.config import make_config
 from lgdkit.model.io import load_model, write_model_dir
 from lgdkit.model.lgd import LGD
@@ -46,7 +46,7 @@ def test_export_reloads_with_torch_alone_and_matches_eager(tiny_ckpt, tmp_path):
 @pytest.mark.parametrize("precision", ["bf16", "int8"])
 def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32(precision, tiny_ckpt, tmp_path):
     rep = export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=3, samples=4, precision=precision)
-    assert rep["precision"] == precision and rep["max_abs_diff"] <= rep["tolerance"] == 1.0
+    assert rep["precision"] == precision and rep["max_abs_diff"] <= rep["tolerance"] == PRECISIONS[precision]
     module, meta = load_exported(tmp_path / "lgd.ts")
     assert meta["export"]["precision"] == precision
     graph = str(module.infer_tokens.graph)

@@ -36,11 +36,13 @@ from lgdkit.errors import InputError, ModelFileError
 
 log = logging.getLogger(__name__)
 EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
-# Self-check tolerance (max |artifact - eager twin|, pixels) per precision. The twin is the eager model with the
-# same precision applied, so the check is the export's fidelity; what the precision costs against fp32 is
-# measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's conv-bn folding,
-# and the ten sampler steps amplify that, hence the looser bound.
-PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 1.0}
+# Self-check tolerance (``grasp_set_distance(artifact, eager twin)``, pixels) per precision. The twin is the
+# eager model with the same precision applied, so the check is the export's fidelity; what the precision costs
+# against fp32 is measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's
+# conv-bn folding, and the ten sampler steps amplify that (0.44 px measured on the default model in bf16); dynamic
+# int8 takes each activation's quantisation scale from its range, which those changes move: 3-4 px measured
+# (lower bounds), as far as int8 itself moves grasps from fp32 (5.5 px), hence its bound.
+PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 8.0}
 METHODS = ("infer", "attention", "encode_prompt", "infer_tokens")
 
 
@@ -149,6 +151,7 @@ def with_precision(core: nn.Module, precision: str) -> nn.Module:
         from torch.ao.quantization import default_dynamic_qconfig, quantize_dynamic
 
         core = quantize_dynamic(core, {n: default_dynamic_qconfig for n in names}, dtype=torch.qint8)
+    core.precision = precision  # read by caches of what the core computes (lgdkit.prepare's prompt cache)
     return core
 
 
@@ -250,8 +253,9 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
     """Script, freeze, save (atomically), reload and check the artifact against the eager model.
 
     ``precision``: fp32 | bf16 | int8 (:func:`with_precision`); the check compares with the eager model at the
-    same precision, within ``tolerance_px`` (default: ``PRECISIONS[precision]``), and reports the max |diff|
-    from the fp32 eager model too (``max_abs_diff_vs_fp32``). Returns a report with the artifact path, size,
+    same precision, within ``tolerance_px`` (default: ``PRECISIONS[precision]``) by ``grasp_set_distance`` (the
+    rows paired whatever their order), and reports that distance from the fp32 eager model too
+    (``max_abs_diff_vs_fp32``). Returns a report with the artifact path, size,
     the differences and timings. Raises ``ModelFileError`` when the reloaded artifact differs from its eager
     twin above the tolerance.
     """
@@ -315,6 +319,44 @@ def write_ppm(path: str | os.PathLike, image: np.ndarray) -> Path:
     return path
 
 
+RUNNER_SOURCES = Path(__file__).resolve().parent.parent / "export"
+"""export/ of the lgdkit sources: the C++ runner's CMakeLists.txt and lgd_runner.cpp (absent in a wheel)."""
+
+
+def built_runner() -> Path | None:
+    """The C++ runner built from the sources (``make runner``: export/build/lgd_runner), or None."""
+    exe = RUNNER_SOURCES / "build" / "lgd_runner"
+    return exe if exe.is_file() and os.access(exe, os.X_OK) else None
+
+
+def runner_latency(runner, artifact, image: np.ndarray, prompt: str, threads: int, runs: int, warmup: int,
+                   seed: int = 0, timeout_s: float = 600.0) -> dict:
+    """p50 / p95 (ms) of the C++ runner on ``artifact``: its timing mode (``--runs``) on ``image`` (written
+    as a PPM beside the artifact) and ``prompt`` at ``threads`` threads, in a process of its own.
+    -> {"prompt each call": {"p50_ms", "p95_ms"}, "cached prompt": {...}}; ModelFileError (one sentence)
+    when the runner fails or prints something else."""
+    import subprocess
+
+    artifact = Path(artifact)
+    picture = write_ppm(artifact.with_name(artifact.stem + "_bench.ppm"), image)
+    cmd = [str(runner), str(artifact), str(picture), prompt, "--seed", str(seed), "--threads", str(threads),
+           "--runs", str(runs), "--warmup", str(warmup)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise ModelFileError(f"the C++ runner {runner} did not run ({err.__class__.__name__}).") from None
+    last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+    if done.returncode != 0:
+        raise ModelFileError(f"the C++ runner {runner} failed (exit {done.returncode}): {last[:200]}")
+    try:
+        lat = json.loads(done.stdout.strip().splitlines()[-1])["latency_ms"]
+    except (ValueError, IndexError, KeyError, TypeError):
+        raise ModelFileError(f"the C++ runner {runner} printed no latency_ms: rebuild it (`make runner`).") from None
+    names = {"prompt_each_call": "prompt each call", "cached_prompt": "cached prompt"}
+    return {names[k]: {"p50_ms": round(float(v["p50"]), 1), "p95_ms": round(float(v["p95"]), 1)}
+            for k, v in lat.items() if k in names}
+
+
 def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red block") -> str:
     """The command to build (if not built) and run the C++ runner on ``artifact``, as it runs on this machine:
     this interpreter's torch for cmake, and a PPM picture beside the artifact (a runner built without OpenCV
@@ -324,7 +366,7 @@ def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red b
 
     artifact = Path(artifact)
     picture = write_ppm(artifact.with_name(artifact.stem + "_sample.ppm"), sample_image(224))
-    src = Path(__file__).resolve().parent.parent / "export"
+    src = RUNNER_SOURCES
     run = f"{shlex.quote(str(src / 'build' / 'lgd_runner'))} {shlex.quote(str(artifact))} " \
           f"{shlex.quote(str(picture))} {shlex.quote(prompt)}"
     if not (src / "CMakeLists.txt").is_file():
@@ -337,10 +379,40 @@ def runner_next_step(artifact: str | os.PathLike, prompt: str = "grasp the red b
             f"cmake --build {build} -j 2 && {run}")
 
 
+def grasp_set_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """How far apart two sets of grasp rows ``[K, 6]`` (x, y, w, h, θ, score) are, whatever their order: the
+    largest entry-wise |difference| (θ modulo π) over a one-to-one pairing of the rows, each step pairing the
+    two closest rows left (a valid pairing, so the figure bounds the best pairing's from above).
+
+    The rows are sorted by score, and scores that tie or nearly tie (common in bf16 and int8, and possible in
+    fp32) may come out in either order: compared row by row, two such exports differ by the distance between
+    two different grasps (31 px measured on the default model in bf16) although each grasp is where the other
+    put it (0.44 px). Shapes must match."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"grasp sets of shapes {a.shape} and {b.shape} cannot be paired")
+    if a.size == 0:
+        return 0.0
+    diff = np.abs(a[:, None, :] - b[None, :, :])
+    diff[..., 4] = np.abs(np.remainder(a[:, None, 4] - b[None, :, 4] + np.pi / 2, np.pi) - np.pi / 2)
+    cost = diff.max(-1)
+    worst, left = 0.0, len(a)
+    free_a, free_b = np.ones(len(a), bool), np.ones(len(b), bool)
+    for flat in np.argsort(cost, axis=None, kind="stable"):
+        i, j = divmod(int(flat), len(b))
+        if free_a[i] and free_b[j]:
+            worst = max(worst, float(cost[i, j]))
+            free_a[i] = free_b[j] = False
+            left -= 1
+            if not left:
+                break
+    return worst
+
+
 def _save_and_check(scripted, tmp, extra, model, twin, cfg, check_prompt, samples, steps, sampler, tolerance_px,
                     t0) -> tuple[float, float, float]:
     """Save the artifact to ``tmp`` and check the reloaded bytes against its eager twin (the core at the same
-    precision): (max |diff| to the twin, max |diff| to the fp32 eager model, seconds)."""
+    precision): (``grasp_set_distance`` to the twin, to the fp32 eager model, seconds)."""
     torch.jit.save(scripted, tmp, _extra_files=extra)
     script_s = time.perf_counter() - t0
     # self-check on the saved bytes, before the artifact replaces anything
@@ -355,8 +427,8 @@ def _save_and_check(scripted, tmp, extra, model, twin, cfg, check_prompt, sample
         fp32 = model.predict(img, check_prompt, samples=samples, steps=steps, seed=seed, sampler=sampler).grasps
         if got.shape != want.shape:
             raise ModelFileError(f"export check failed: artifact returned {got.shape}, eager {want.shape}.")
-        worst = max(worst, float(np.abs(got - want).max()))
-        worst_fp32 = max(worst_fp32, float(np.abs(got - fp32).max()))
+        worst = max(worst, grasp_set_distance(got, want))
+        worst_fp32 = max(worst_fp32, grasp_set_distance(got, fp32))
     if not worst <= tolerance_px:
         raise ModelFileError(f"export check failed: artifact differs from the eager model by {worst:.3g} "
                              f"(tolerance {tolerance_px}).")
@@ -398,12 +470,33 @@ class ExportedPredictor:
     """``predict(image, prompt, ...)`` over a TorchScript export, so detect and the robot loop can use one."""
 
     def __init__(self, path):
+        import dataclasses
+
+        from lgdkit.model.config import LGDConfig, check_sampling
+
         self.module, self.meta = load_exported(path)
         self.model_dir = str(path)
-        self._samples = int(self.meta["export"].get("samples") or self.meta["config"]["samples"])
+        cfg = LGDConfig.from_dict(self.meta["config"], where=f"the config.json inside {path}")
+        export = self.meta["export"]
+        self._samples, steps, self.sampler = check_sampling(cfg, export.get("samples"), export.get("steps"),
+                                                            export.get("sampler"))
+        # what this artifact runs (its K and steps are baked in): the config eval and detect read defaults from
+        self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps, sampler=self.sampler)
         from lgdkit.model.lgd import PromptCache
 
         self.prompt_cache = PromptCache()
+
+    def check_settings(self, samples=None, steps=None, sampler=None) -> None:
+        """InputError (one sentence) when a caller asks for sampler settings other than the ones baked into the
+        artifact: K, the DDIM steps and the sampler are constants of the exported graph."""
+        asked = {"--samples": (samples, self._samples), "--steps": (steps, self.cfg.steps),
+                 "--sampler": (sampler, self.sampler)}
+        if self.sampler == "ddpm":  # DDPM runs all T steps whatever the steps setting
+            asked.pop("--steps")
+        for flag, (want, baked) in asked.items():
+            if want is not None and want != baked:
+                raise InputError(f"{self.model_dir} was exported with {flag} {baked}; re-export it with "
+                                 f"`lgdkit export {flag} {want}`, or leave {flag} out.")
 
     def encode_prompt(self, prompt: str):
         """The prompt's encoding by the artifact, kept in ``prompt_cache`` for the next calls with the same
@@ -418,6 +511,7 @@ class ExportedPredictor:
                 prompt_cache=None):
         from lgdkit.model.lgd import Prediction
 
+        self.check_settings(samples, steps, sampler)
         t0 = time.perf_counter()
         img = torch.as_tensor(np.ascontiguousarray(image))
         seed = 0 if seed is None else int(seed)

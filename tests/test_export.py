@@ -7,10 +7,12 @@ from typing import Tuple
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lgdkit import load_model
 from lgdkit.errors import InputError, ModelFileError
-from lgdkit.export import export_model, load_exported, sample_image
+from lgdkit.export import PRECISIONS, export_model, load_exported, sample_image
 from lgdkit.model.config import make_config
 from lgdkit.model.io import write_model_dir
 from lgdkit.model.lgd import LGD
@@ -45,7 +47,7 @@ def test_export_reloads_with_torch_alone_and_matches_eager(tiny_ckpt, tmp_path):
 @pytest.mark.parametrize("precision", ["bf16", "int8"])
 def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32(precision, tiny_ckpt, tmp_path):
     rep = export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=3, samples=4, precision=precision)
-    assert rep["precision"] == precision and rep["max_abs_diff"] <= rep["tolerance"] == 1.0
+    assert rep["precision"] == precision and rep["max_abs_diff"] <= rep["tolerance"] == PRECISIONS[precision]
     module, meta = load_exported(tmp_path / "lgd.ts")
     assert meta["export"]["precision"] == precision
     graph = str(module.infer_tokens.graph)
@@ -55,6 +57,21 @@ def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32
     else:
         assert any(isinstance(c, torch.Tensor) and c.dtype == torch.bfloat16 for c in consts)
     assert rep["max_abs_diff_vs_fp32"] > 0  # the precision changed the arithmetic, not only the label
+    # the frozen artifact (bf16 constants, int8 packed weights) loads in a fresh process with torch alone (no
+    # lgdkit import registers anything) and computes what the export's own check computed
+    import subprocess
+    import sys
+
+    code = ("import sys, torch; m = torch.jit.load(sys.argv[1]); torch.set_num_threads(1); "
+            "img = (torch.arange(50 * 70 * 3) % 251).to(torch.uint8).reshape(50, 70, 3); "
+            "print(m(img, 'grasp the green mug', 2).tolist())")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "lgd.ts")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    img = (torch.arange(50 * 70 * 3) % 251).to(torch.uint8).reshape(50, 70, 3)
+    with torch.no_grad():
+        want = module(img, "grasp the green mug", 2)
+    np.testing.assert_allclose(np.array(json.loads(done.stdout)), want.numpy(), atol=1e-4)
 
 
 def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_prompt_once(tiny_ckpt, tmp_path):
@@ -143,7 +160,7 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     from lgdkit.bench import bench_latency
 
     r = bench_latency(str(tiny_ckpt), runs=2, steps=2, samples=2, ddpm=True, ddpm_runs=1, threads=1,
-                      sweep_samples=(3,), sweep_threads=(2,))
+                      sweep_samples=(3,), sweep_threads=(2,), runner=None)
     for k in ("eager_p50_ms", "eager_uncached_p50_ms", "torchscript_p50_ms", "ddim_steps", "ddim_p50_ms",
               "ddpm1000_p50_ms", "artifact_mb", "stream_fps"):
         assert r[k] > 0, k
@@ -157,6 +174,7 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     assert cells == {(p, k, t, how) for p, k in [("fp32", 2), ("fp32", 3), ("bf16", 2), ("int8", 2)]
                      for t in (1, 2) for how in ("prompt each call", "cached prompt")}
     assert r["best_threads"] in (1, 2) and {e["precision"] for e in r["exports"]} == {"fp32", "bf16", "int8"}
+    assert r["cpp_runner"] is None and "not asked" in r["cpp_runner_note"]  # timed in tests/test_export_cpp.py
 
 
 @pytest.mark.slow
@@ -176,7 +194,7 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
     logging.getLogger("lgdkit.bench").setLevel(logging.INFO)
     try:
         r = bench.bench_latency(str(tiny_ckpt), steps=2, samples=2, threads=1, precisions=("fp32",),
-                                sweep_samples=(), sweep_threads=(1,))
+                                sweep_samples=(), sweep_threads=(1,), runner=None)
     finally:
         logging.getLogger("lgdkit.bench").removeHandler(handler)
     assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None
@@ -366,3 +384,37 @@ def test_ts_files_are_told_apart_by_lgdkit_load_model_only(tmp_path):
     with pytest.raises(ModelFileError, match="has no infer"):  # reached the export loader
         load_model(path)
     assert isinstance(load_model(_fake_export(tmp_path, "loads.ts", NaNGrasps())), ExportedPredictor)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.integers(0, 2**31 - 1), st.floats(0.0, 0.3))
+def test_grasp_set_distance_ignores_the_order_of_the_rows(k, seed, jitter):
+    """Rows whose scores tie may come out in either order: the self-check pairs them instead of reading them
+    in order, so a permuted, slightly moved copy is as far as the move (θ modulo π), not as two grasps."""
+    from lgdkit.export import grasp_set_distance
+
+    rng = np.random.default_rng(seed)
+    a = np.concatenate([rng.uniform(0, 200, (k, 4)), rng.uniform(-np.pi / 2, np.pi / 2, (k, 1)),
+                        rng.uniform(0, 1, (k, 1))], 1)
+    moved = a + rng.uniform(-jitter, jitter, a.shape)
+    moved[:, 4] = np.remainder(moved[:, 4] + np.pi / 2, np.pi) - np.pi / 2  # a θ near ±π/2 may wrap
+    b = moved[rng.permutation(k)]
+    assert grasp_set_distance(a, b) <= jitter + 1e-9
+    assert grasp_set_distance(a, a[::-1]) == 0.0
+    far = b.copy()
+    far[0, 0] += 50.0  # one grasp really elsewhere: whatever it is paired with, that pair's distance counts
+    nearest = np.abs(far[0, [0, 1, 2, 3, 5]] - a[:, [0, 1, 2, 3, 5]]).max(1).min()
+    assert grasp_set_distance(a, far) >= nearest - 1e-9
+    if k == 1:
+        assert grasp_set_distance(a, far) == pytest.approx(50.0, abs=jitter + 1e-9)
+
+
+def test_grasp_set_distance_reads_a_swap_of_tied_scores_as_no_difference():
+    from lgdkit.export import grasp_set_distance
+
+    a = np.array([[10, 10, 20, 8, 0.1, 0.9112], [60, 40, 20, 8, 0.2, 0.9112], [30, 30, 20, 8, 0.3, 0.5]])
+    b = a[[1, 0, 2]] + 0.01
+    assert np.abs(a - b).max() > 45  # what a row-by-row check read
+    assert grasp_set_distance(a, b) == pytest.approx(0.01)
+    with pytest.raises(ValueError):
+        grasp_set_distance(a, a[:2])

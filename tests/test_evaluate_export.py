@@ -8,13 +8,14 @@ import pytest
 import torch
 from blocks_dataset import make_blocks_dataset
 
+from lgdkit import load_model
 from lgdkit.cli import main
 from lgdkit.data.formats import open_dataset
 from lgdkit.errors import InputError
 from lgdkit.evaluate import evaluate
 from lgdkit.export import export_model
 from lgdkit.model.config import make_config
-from lgdkit.model.io import load_model, write_model_dir
+from lgdkit.model.io import write_model_dir
 from lgdkit.model.lgd import LGD, Prediction
 
 FIGURES = ("seen", "unseen", "H", "success", "any_of_k", "failures", "wrong_object_rate", "heldout_templates",

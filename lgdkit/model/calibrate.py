@@ -71,10 +71,11 @@ def calibrate(model="default", data: str = "", out: str = "", format: str | None
     """Fit the top-1 score of ``model`` to its outcomes on ``data`` (the paper's success test) and write the
     calibrated model to ``out``. Returns {"a", "c", "n", "success", "mean_score_before", "ece_before",
     "mean_score_after", "ece_after", "out"}; the figures are on ``data`` itself (check on another set)."""
+    from lgdkit import load_model
     from lgdkit.data.formats import open_dataset
     from lgdkit.evaluate import predict_prepared
     from lgdkit.geometry import grasp_success
-    from lgdkit.model.io import load_model, write_model_dir
+    from lgdkit.model.io import write_model_dir
     from lgdkit.prepare import prepare
 
     if not out:

@@ -6,7 +6,7 @@ PIP := $(PY) -m pip
 # torch first and pinned: on these machines 2.13.0 is a CPU wheel on disk; unpinned it pulls a multi-GB CUDA build.
 TORCH_PIN ?= torch==2.13.0
 
-.PHONY: demo test test-ray lint venv default-model clean-venv
+.PHONY: demo test test-ray test-render lint venv default-model clean-venv
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: venv lint
 test-ray: venv
 	$(PIP) install -q -e '.[dev,ray]'
 	$(VENV)/bin/pytest -q tests/test_engines.py
+
+# The Mitsuba renderer's tests (--renderer mitsuba); `make test` skips them unless the extra is installed.
+test-render: venv
+	$(PIP) install -q -e '.[dev,render]'
+	$(VENV)/bin/pytest -n 2 -q tests/test_pathtracer.py
 
 demo: venv
 	$(PY) -m lgdkit.demo

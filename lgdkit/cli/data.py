@@ -52,6 +52,11 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="largest camera tilt from straight down, degrees (default 25; at most 60)")
     g.add_argument("--camera-dist", type=float, nargs=2, default=None, metavar=("NEAR", "FAR"),
                    help="range of the camera's distance to the table, metres (default 0.38 0.58)")
+    g.add_argument("--renderer", default=None, choices=["tiny", "egl", "mitsuba"],
+                   help="RGB renderer: tiny (pybullet's TinyRenderer, default), egl (pybullet's OpenGL renderer, "
+                        "software Mesa without a GPU) or mitsuba (Mitsuba 3's path tracer, pip install "
+                        "'lgdkit[render]'; depth and segmentation stay TinyRenderer's); docs/benchmarks.md section 8 "
+                        "compares them")
     g.add_argument("--shard", default=None, metavar="K/N",
                    help="generate shard K of N only: the scene indices i with i %% N == K (merge the N folders "
                         "with 'lgdkit data merge')")
@@ -120,7 +125,8 @@ def run_generate(args) -> int:
     summary = generate_dataset(args.out, args.scenes, seed=args.seed, size=args.size, workers=args.workers,
                                split=args.split, style=args.style, distractors=args.distractors,
                                assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,
-                               camera_dist_m=args.camera_dist, shard=args.shard, engine=args.engine)
+                               camera_dist_m=args.camera_dist, shard=args.shard, engine=args.engine,
+                               renderer=args.renderer)
     print_json(summary)
     # stdout is the JSON summary only; the hint is for the person at the terminal
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png", file=sys.stderr)

@@ -50,7 +50,11 @@ class SynthConfig:
     (``lgdkit.scene.assets``, "" = procedural objects only); asset_prob: the chance that an object of a
     category both libraries have is a mesh asset (asset-only categories always are); max_tilt_deg: the
     camera's largest tilt from straight down (oblique views show bottles and cans as people see them);
-    camera_dist_m: the range of the camera's distance to the table centre (closer: larger objects in the frame).
+    camera_dist_m: the range of the camera's distance to the table centre (closer: larger objects in the frame);
+    renderer: "tiny" (pybullet's TinyRenderer), "egl" (pybullet's OpenGL renderer via its EGL plugin) or
+    "mitsuba" (Mitsuba 3's path tracer for RGB, ``lgdkit.scene.pathtracer``; depth and segmentation stay
+    TinyRenderer's, pixel-aligned); the renderer draws nothing from the scene's rng, so the scenes, labels
+    and prompts are the same for all three.
     """
 
     size: int = 224
@@ -71,6 +75,7 @@ class SynthConfig:
     asset_prob: float = 0.5
     max_tilt_deg: float = 25.0
     camera_dist_m: tuple = (0.38, 0.58)
+    renderer: str = "tiny"
 
 
 def _make_client():
@@ -91,8 +96,24 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
 
     ``{"scene": dict, "rgb": uint8 [H, W, 3], "depth": float32 [H, W], "seg": uint16 [H, W],
     "samples": [dict]}``; deterministic for (seed, index, cfg). With ``keep`` the scene stays built in
-    ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``.
+    ``client`` and the result also holds ``built``, ``camera`` and the noise-free ``depth_clean``. The "egl"
+    renderer builds the scene in a client of its own (``camera.egl_client``), closed before returning (so
+    ``keep`` needs another renderer).
     """
+    if cfg.renderer != "egl":
+        return _make_scene(client, seed, index, cfg, keep)
+    if keep:
+        raise ValueError("keep=True needs a renderer that draws in the caller's client (tiny or mitsuba)")
+    from lgdkit.scene.camera import egl_client
+
+    own = egl_client()
+    try:
+        return _make_scene(own, seed, index, cfg, keep)
+    finally:
+        own.disconnect()
+
+
+def _make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool) -> dict:
     from lgdkit.scene import build_scene, make_prompt, render, sample_camera, sample_scene_spec, settle
     from lgdkit.scene.assets import grasp_part_index, load_assets, object_parts, scene_categories
     from lgdkit.scene.camera import apply_looks
@@ -114,6 +135,10 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
     camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z, max_tilt_deg=cfg.max_tilt_deg,
                            dist_m=tuple(cfg.camera_dist_m))
     rgb, depth, seg = render(client, camera, built)
+    if cfg.renderer == "mitsuba":
+        from lgdkit.scene.pathtracer import render_rgb
+
+        rgb = render_rgb(client, camera, built, seed=spec.looks.seed)
     rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
 
     obj_of_px = seg.astype(np.int32) // 16 - 1
@@ -187,8 +212,9 @@ def measure_lift_rate(scenes: int, seed: int = 0, grasps_per_sample: int = 3, co
     from lgdkit.scene.gripper import lift_test
 
     cfg = config or SynthConfig()
-    if not cfg.category_split:
-        cfg = SynthConfig(**{**asdict(cfg), "category_split": default_split()})
+    # The renderer changes no label; TinyRenderer keeps every scene in this one client.
+    cfg = SynthConfig(**{**asdict(cfg), "renderer": "tiny",
+                         "category_split": cfg.category_split or default_split()})
     client = _make_client()
     trials = lifted = 0
     per_level: dict[str, list[int]] = {}
@@ -247,6 +273,10 @@ def _info(seed: int, cfg: SynthConfig) -> dict:
         # The library's index pins its content: resuming with another library's meshes is refused.
         index = (Path(cfg.assets) / INDEX_FILE).read_bytes()
         extra["assets_sha256"] = hashlib.sha256(index).hexdigest()
+    if cfg.renderer == "mitsuba":
+        from lgdkit.scene.pathtracer import version
+
+        extra["renderer_version"] = version()  # another Mitsuba draws other pixels: a resume with it is refused
     return {**extra,
         "generator_version": GENERATOR_VERSION, "format": "native", "seed": int(seed), "image_size": cfg.size,
         "style": cfg.style, "split": cfg.split, "category_split": split,
@@ -271,7 +301,7 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                      config: SynthConfig | None = None, distractors: str | None = None,
                      assets: str | None = None, asset_prob: float | None = None,
                      max_tilt_deg: float | None = None, camera_dist_m: tuple | None = None,
-                     shard: tuple | str | None = None, engine: str = "local") -> dict:
+                     shard: tuple | str | None = None, engine: str = "local", renderer: str | None = None) -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
@@ -280,7 +310,8 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     are replaced by the arguments). ``shard`` (K, N) or "K/N": only the scene indices ``i`` with
     ``i % N == K`` (``lgdkit.shard``); the N shards' folders merge (``lgdkit.data.shards``) into the unsharded
     dataset, scene ids stay global. ``engine``: "local" (``workers`` processes here) or "ray" (Ray tasks on
-    the cluster at RAY_ADDRESS, or a local Ray of ``workers`` CPUs; ``lgdkit.data.engines``). Returns a summary:
+    the cluster at RAY_ADDRESS, or a local Ray of ``workers`` CPUs; ``lgdkit.data.engines``). ``renderer``:
+    one of ``lgdkit.scene.camera.RENDERERS`` (``SynthConfig.renderer``). Returns a summary:
     scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
     """
     from lgdkit.data.native import NativeWriter
@@ -303,7 +334,8 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                          **({"assets": assets} if assets is not None else {}),
                          **({"asset_prob": asset_prob} if asset_prob is not None else {}),
                          **({"max_tilt_deg": max_tilt_deg} if max_tilt_deg is not None else {}),
-                         **({"camera_dist_m": tuple(camera_dist_m)} if camera_dist_m is not None else {})})
+                         **({"camera_dist_m": tuple(camera_dist_m)} if camera_dist_m is not None else {}),
+                         **({"renderer": renderer} if renderer is not None else {})})
     if cfg.distractors not in DISTRACTOR_CHOICES:
         raise InputError(f"Unknown distractors {cfg.distractors!r}; use one of {', '.join(DISTRACTOR_CHOICES)}.")
     if not 0.0 <= cfg.asset_prob <= 1.0:
@@ -314,6 +346,10 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     if len(dist) != 2 or not 0.15 <= dist[0] <= dist[1] <= 1.5:
         raise InputError(f"camera_dist_m must be (near, far) with 0.15 <= near <= far <= 1.5 m, got "
                          f"{list(cfg.camera_dist_m)}.")
+    from lgdkit.scene.camera import RENDERERS
+
+    if cfg.renderer not in RENDERERS:
+        raise InputError(f"Unknown renderer {cfg.renderer!r}; use one of {', '.join(RENDERERS)}.")
     assets = None
     if cfg.assets:
         cfg.assets = str(Path(cfg.assets).expanduser().absolute())
@@ -376,7 +412,8 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
         "samples_per_split": counts["samples_per_split"],
         "grasps_per_sample": round(n_new_grasps / max(n_new_samples, 1), 2),
         "elapsed_s": round(elapsed, 2), "scenes_per_s": round(n_new_scenes / elapsed, 2) if elapsed > 0 else None,
-        "workers": workers, "engine": engine, **({"shard": f"{shard[0]}/{shard[1]}"} if shard else {}),
+        "workers": workers, "engine": engine, "renderer": cfg.renderer,
+        **({"shard": f"{shard[0]}/{shard[1]}"} if shard else {}),
     }
     log.info("generated %d scenes (%d samples) in %.1f s", n_new_scenes, n_new_samples, elapsed)
     return summary

@@ -101,8 +101,39 @@ def _gl_matrices(camera: CameraSpec) -> tuple[list, list]:
     return view.T.flatten().tolist(), proj.T.flatten().tolist()
 
 
+RENDERERS = ("tiny", "egl", "mitsuba")
+"""The data engine's renderers: pybullet's TinyRenderer (CPU rasteriser, the default), pybullet's OpenGL
+renderer through its EGL plugin (Mesa's llvmpipe without a GPU) and Mitsuba 3's path tracer for RGB
+(``lgdkit.scene.pathtracer``; depth and segmentation then stay TinyRenderer's)."""
+
+
+def egl_client():
+    """A new pybullet client that renders with pybullet's OpenGL renderer through its EGL plugin.
+
+    Open one per scene: the plugin draws only the visual shapes created after it was loaded, keeps a reset
+    client's previous textures under the ids ``loadTexture`` hands out again (a scene would show the last
+    scene's table), and crashes the process when unloaded and loaded again in one client.
+    """
+    import importlib.util
+
+    from lgdkit.bullet import new_client, quiet_fds
+
+    client = new_client()
+    with quiet_fds():  # the plugin prints its OpenGL driver's name on stdout
+        plugin = client.loadPlugin(importlib.util.find_spec("eglRenderer").origin, "_eglRendererPlugin")
+    if plugin < 0:
+        from lgdkit.errors import NotAvailableError
+
+        client.disconnect()
+        raise NotAvailableError("pybullet's EGL renderer plugin did not load (no EGL/OpenGL driver here); "
+                                "use --renderer tiny.")
+    client._lgdkit_egl_plugin = plugin
+    return client
+
+
 def render(client, camera: CameraSpec, built: BuiltScene | None = None, light: LightSpec | None = None):
-    """Render RGB, depth and segmentation.
+    """Render RGB, depth and segmentation (with the OpenGL renderer in a client of ``egl_client``, else
+    TinyRenderer).
 
     Returns ``rgb uint8 [H, W, 3]``, ``depth float32 [H, W]`` (metres along the optical axis) and
     ``seg uint16 [H, W]``: 0 = no object, else (object_id + 1) * 16 + part_index for objects of ``built``
@@ -118,7 +149,8 @@ def render(client, camera: CameraSpec, built: BuiltScene | None = None, light: L
         lightDirection=list(light.direction), lightColor=list(light.color), lightDistance=2.0,
         shadow=int(light.shadow), lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
         lightSpecularCoeff=light.specular, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        renderer=p.ER_TINY_RENDERER,
+        renderer=p.ER_BULLET_HARDWARE_OPENGL if getattr(client, "_lgdkit_egl_plugin", None) is not None
+        else p.ER_TINY_RENDERER,
     )
     H, W = camera.height, camera.width
     rgb = np.asarray(rgba, np.uint8).reshape(H, W, 4)[:, :, :3].copy()

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def run_python(code: str, *args) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
@@ -17,11 +19,14 @@ def test_new_client_is_silent_on_both_descriptors():
     assert res.stderr == ""
 
 
-def test_data_generate_stdout_is_only_its_json(tmp_path):
+@pytest.mark.parametrize("renderer", ["tiny", "egl"])
+def test_data_generate_stdout_is_only_its_json(tmp_path, renderer):
     res = run_python("import sys; from lgdkit.cli import main; sys.exit(main())",
-                     "--quiet", "data", "generate", str(tmp_path / "ds"), "--scenes", "1")
+                     "--quiet", "data", "generate", str(tmp_path / "ds"), "--scenes", "2", "--renderer", renderer)
+    if "EGL renderer plugin did not load" in res.stderr:
+        pytest.skip(res.stderr.strip())
     assert res.returncode == 0, res.stderr
     (line,) = res.stdout.splitlines()
-    assert json.loads(line)["scenes_written"] == 1
+    assert json.loads(line)["scenes_written"] == 2
     assert "pybullet build time" not in res.stderr and "argv[0]" not in res.stderr
     assert res.stderr.startswith("next: lgdkit data show")

@@ -104,13 +104,15 @@ def make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool = Fal
         return _make_scene(client, seed, index, cfg, keep)
     if keep:
         raise ValueError("keep=True needs a renderer that draws in the caller's client (tiny or mitsuba)")
+    from lgdkit.bullet import quiet_fds
     from lgdkit.scene.camera import egl_client
 
     own = egl_client()
     try:
         return _make_scene(own, seed, index, cfg, keep)
     finally:
-        own.disconnect()
+        with quiet_fds():  # the EGL plugin says goodbye on stdout
+            own.disconnect()
 
 
 def _make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool) -> dict:

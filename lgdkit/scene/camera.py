@@ -8,6 +8,7 @@ by OpenGL is therefore (W / 2, H / 2). ``T_world_camera`` maps OpenCV camera coo
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,17 +142,20 @@ def render(client, camera: CameraSpec, built: BuiltScene | None = None, light: L
     """
     import pybullet as p
 
+    from lgdkit.bullet import quiet_fds
+
     view, proj = _gl_matrices(camera)
     if light is None:
         light = built.spec.light if built is not None else LightSpec()
-    _, _, rgba, zbuf, raw = client.getCameraImage(
-        camera.width, camera.height, view, proj,
-        lightDirection=list(light.direction), lightColor=list(light.color), lightDistance=2.0,
-        shadow=int(light.shadow), lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
-        lightSpecularCoeff=light.specular, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        renderer=p.ER_BULLET_HARDWARE_OPENGL if getattr(client, "_lgdkit_egl_plugin", None) is not None
-        else p.ER_TINY_RENDERER,
-    )
+    egl = getattr(client, "_lgdkit_egl_plugin", None) is not None
+    with quiet_fds() if egl else contextlib.nullcontext():  # the EGL plugin prints its driver's name
+        _, _, rgba, zbuf, raw = client.getCameraImage(
+            camera.width, camera.height, view, proj,
+            lightDirection=list(light.direction), lightColor=list(light.color), lightDistance=2.0,
+            shadow=int(light.shadow), lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
+            lightSpecularCoeff=light.specular, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+            renderer=p.ER_BULLET_HARDWARE_OPENGL if egl else p.ER_TINY_RENDERER,
+        )
     H, W = camera.height, camera.width
     rgb = np.asarray(rgba, np.uint8).reshape(H, W, 4)[:, :, :3].copy()
     z = np.asarray(zbuf, np.float32).reshape(H, W)

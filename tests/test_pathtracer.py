@@ -98,6 +98,26 @@ def test_mitsuba_is_seeded_by_the_scene(red_scene):
     assert np.abs(a.astype(int) - c).mean() > 1.0  # other lights and sampler noise
 
 
+def test_mitsuba_loads_meshes_with_zero_normals(tmp_path, monkeypatch):
+    """Degenerate faces of imported models carry zero normals; Mitsuba refuses such a mesh whole."""
+    mi = pytest.importorskip("mitsuba", reason="mitsuba is not installed (the lgdkit[render] extra)")
+    from lgdkit.scene.pathtracer import import_mitsuba, mesh_file
+
+    import_mitsuba()
+    monkeypatch.setenv("LGDKIT_CACHE", str(tmp_path / "cache"))
+    obj = tmp_path / "tri.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 2 0\nvn 0 0 1\nvn 0 0 0\n"
+                   "f 1//1 2//1 3//1\nf 1//2 2//2 1//2\n")
+    with pytest.raises(RuntimeError, match="invalid vertex normal"):
+        mi.load_dict({"type": "obj", "filename": str(obj)})
+    fixed = mesh_file(str(obj))
+    assert fixed != str(obj) and Path(fixed).is_relative_to(tmp_path / "cache")
+    assert mi.load_dict({"type": "obj", "filename": fixed}).face_count() == 2
+    good = tmp_path / "good.obj"
+    good.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert mesh_file(str(good)) == str(good)
+
+
 def _files(root: Path, sub: str) -> dict:
     return {p.name: p.read_bytes() for p in sorted((root / sub).iterdir())}
 

@@ -31,6 +31,7 @@ MAX_DEPTH = 4
 SURFACE_TILE_M = 0.5
 """A photographic surface texture (256 px) covers this many metres of the table or floor."""
 _GEOM_SPHERE, _GEOM_BOX, _GEOM_CYLINDER, _GEOM_MESH, _GEOM_CAPSULE = 2, 3, 4, 5, 7
+_MESH_FILES: dict = {}
 _TEXTURE_CACHE: dict = {}
 _TEXTURE_CACHE_MAX = 64
 
@@ -100,6 +101,41 @@ def _texture(mi, path, rgb) -> dict:
             _TEXTURE_CACHE.pop(next(iter(_TEXTURE_CACHE)))
         _TEXTURE_CACHE[key] = bitmap
     return {"type": "bitmap", "bitmap": bitmap, "raw": True, "filter_type": "bilinear"}
+
+
+def mesh_file(path: str) -> str:
+    """An OBJ file Mitsuba loads for ``path``: the file itself, or a cached copy whose zero-length vertex
+    normals (written for degenerate faces by some exporters; Mitsuba refuses the whole mesh for one) are
+    replaced by +z, harmless on a face of no area."""
+    if path in _MESH_FILES:
+        return _MESH_FILES[path]
+    import hashlib
+    import os
+    from pathlib import Path
+
+    from lgdkit.cache import cache_root
+
+    out = path
+    if path.lower().endswith(".obj"):
+        lines = Path(path).read_text(errors="replace").splitlines(keepends=True)
+        bad = False
+        for k, line in enumerate(lines):
+            if line.startswith("vn "):
+                n = np.array([float(v) for v in line.split()[1:4]])
+                if not np.isfinite(n).all() or np.linalg.norm(n) < 1e-8:
+                    lines[k], bad = "vn 0 0 1\n", True
+        if bad:
+            st = os.stat(path)
+            key = hashlib.sha1(f"{os.path.abspath(path)}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:16]
+            target = cache_root() / "mitsuba-meshes" / f"{key}.obj"
+            if not target.exists():
+                target.parent.mkdir(parents=True, exist_ok=True)
+                tmp = target.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_text("".join(lines))
+                os.replace(tmp, target)  # atomic: workers may race to write it
+            out = str(target)
+    _MESH_FILES[path] = out
+    return out
 
 
 def _textures_of_bodies(built) -> dict:
@@ -184,7 +220,7 @@ def _shapes(mi, client, built, rng) -> dict:
                 kind = path.rsplit(".", 1)[-1].lower()
                 if kind not in ("obj", "ply"):
                     raise NotAvailableError(f"the mitsuba renderer reads OBJ and PLY meshes, not {path}.")
-                shapes[name] = {"type": kind, "filename": path, "bsdf": bsdf,
+                shapes[name] = {"type": kind, "filename": mesh_file(path), "bsdf": bsdf,
                                 "to_world": T((M @ np.diag([*dims, 1.0])).tolist())}
             elif geom != p.GEOM_PLANE:
                 raise NotAvailableError(f"the mitsuba renderer cannot draw pybullet geometry type {geom}.")

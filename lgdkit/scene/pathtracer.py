@@ -181,7 +181,7 @@ def _shapes(mi, client, built, rng) -> dict:
         body = client.getBodyUniqueId(k)
         frames = _link_frames(client, body)
         for j, vis in enumerate(client.getVisualShapeData(body)):
-            _, link, geom, dims, mesh_file, local_pos, local_orn, rgba = vis[:8]
+            _, link, geom, dims, mesh_path, local_pos, local_orn, rgba = vis[:8]
             if rgba[3] <= 0.0:
                 continue
             T_world_shape = frames[link] @ _pose(local_pos, local_orn)
@@ -216,7 +216,7 @@ def _shapes(mi, client, built, rng) -> dict:
                         shapes[f"{name}_{s}"] = {"type": "disk", "bsdf": bsdf,
                                                  "to_world": T((cap @ np.diag([radius, radius, 1.0, 1.0])).tolist())}
             elif geom == _GEOM_MESH:
-                path = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
+                path = mesh_path.decode() if isinstance(mesh_path, bytes) else str(mesh_path)
                 kind = path.rsplit(".", 1)[-1].lower()
                 if kind not in ("obj", "ply"):
                     raise NotAvailableError(f"the mitsuba renderer reads OBJ and PLY meshes, not {path}.")

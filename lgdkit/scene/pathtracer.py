@@ -230,8 +230,8 @@ def _shapes(mi, client, built, rng) -> dict:
 def _lights(mi, built, rng: np.random.Generator) -> dict:
     """An area key light along the scene's light direction, 0-2 point fills and a tinted environment.
 
-    Intensities are set by the irradiance they give the table centre (in units of pi, so a white matte
-    surface facing a light of ``e`` shows radiance ``e``)."""
+    Intensities are set by the irradiance they give the table centre, in units of pi (irradiance pi * e on a
+    white matte surface facing the light shows radiance e; the environment's radiance e gives it e too)."""
     light = built.spec.light
     top = np.array([0.0, 0.0, built.spec.table.top_z])
     T = mi.ScalarTransform4f
@@ -248,14 +248,14 @@ def _lights(mi, built, rng: np.random.Generator) -> dict:
                                            up=[0.0, 0.0, 1.0] if abs(d[2]) < 0.99 else [1.0, 0.0, 0.0])
                    @ T().scale([side / 2.0, side / 2.0, 1.0]),
                    "emitter": {"type": "area", "radiance": {"type": "rgb", "value": (
-                       tint * key * np.pi * dist**2 / (side**2 * np.pi)).tolist()}}}}
+                       tint * key * np.pi * dist**2 / side**2).tolist()}}}}
     for i in range(int(rng.integers(0, 3))):
         az, el = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(25), np.radians(75))
         r = float(rng.uniform(0.8, 1.5))
         pos = top + r * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         fill_tint = 1.0 - rng.uniform(0.0, 0.2, size=3)
         out[f"fill{i}"] = {"type": "point", "position": pos.tolist(), "intensity": {
-            "type": "rgb", "value": (fill_tint / fill_tint.max() * rng.uniform(0.05, 0.2) * r**2).tolist()}}
+            "type": "rgb", "value": (fill_tint / fill_tint.max() * rng.uniform(0.05, 0.2) * np.pi * r**2).tolist()}}
     sky = 1.0 - rng.uniform(0.0, 0.25, size=3)
     out["environment"] = {"type": "constant", "radiance": {
         "type": "rgb", "value": (sky / sky.max() * rng.uniform(0.15, 0.35)).tolist()}}

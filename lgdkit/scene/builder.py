@@ -31,6 +31,8 @@ DROP_HEIGHT_M = 0.004
 SIZE_WORD_RATIO = 1.25
 # Colours used for accent parts (e.g. a black handle on a red knife).
 ACCENT_COLORS = ("black", "grey", "white", "brown")
+# The texture of a pybullet_data mesh object that has none of its own (its colour then shows as it is).
+NEUTRAL_MESH_TEXTURE = "proc/noise/grey/0"
 # Small, flat objects that may be dropped onto another one.
 STACKABLE = ("knife", "spoon", "fork", "toothbrush", "marker", "pencil", "sponge", "box", "lego_brick",
              "jenga_block", "spatula", "scissors")
@@ -444,7 +446,7 @@ def build_scene(client, spec: SceneSpec) -> BuiltScene:
             client.resetBasePositionAndOrientation(
                 body, [pos[0], pos[1], pos[2] - lo[2] + t.top_z + DROP_HEIGHT_M + o.spawn_z_m], orn)
             # Replace the mesh's own texture by a neutral one, so the colour word holds.
-            white = load_texture(client, o.texture or "proc/noise/grey/0")
+            white = load_texture(client, o.texture or NEUTRAL_MESH_TEXTURE)
             client.changeVisualShape(body, -1, textureUniqueId=white, rgbaColor=main)
             links = [-1]
         else:

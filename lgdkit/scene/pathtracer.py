@@ -24,8 +24,8 @@ from lgdkit.se3 import pose_matrix as _pose
 
 MITSUBA_VARIANT = "scalar_rgb"
 SPP = 16
-"""Samples per pixel: 16 keeps a 224-px scene under a second on one core pair; the noise left is of the
-order of the sensor noise ``apply_looks`` adds anyway."""
+"""Samples per pixel: about 1.3 CPU seconds per 224-px scene at 16 (docs/benchmarks.md section 8); grain
+stays visible."""
 MAX_DEPTH = 4
 """Path length: direct light and two bounces (the table's colour bleeding onto objects)."""
 SURFACE_TILE_M = 0.5
@@ -141,6 +141,7 @@ def mesh_file(path: str) -> str:
 def _textures_of_bodies(built) -> dict:
     """body id -> texture image path (or None) the builder applied, from the scene spec."""
     from lgdkit.scene.assets import load_assets, spec_categories
+    from lgdkit.scene.builder import NEUTRAL_MESH_TEXTURE
     from lgdkit.scene.textures import texture_file
 
     spec = built.spec
@@ -156,7 +157,7 @@ def _textures_of_bodies(built) -> dict:
         if o.asset is not None:
             out[body] = library.by_id[o.asset].texture
         elif o.texture or categories[o.category].mesh:
-            out[body] = texture_file(o.texture or "proc/noise/grey/0")
+            out[body] = texture_file(o.texture or NEUTRAL_MESH_TEXTURE)
         else:
             out[body] = None
     return out

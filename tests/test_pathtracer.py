@@ -144,6 +144,16 @@ def test_generate_with_mitsuba_keeps_labels_resumes_and_records_the_renderer(tmp
         generate_dataset(tmp_path / "mi", 4, **kw)  # resuming with another renderer is refused
 
 
+def test_without_the_egl_plugin_generate_says_so_before_writing(tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "eglRenderer" else real(name, *a))
+    with pytest.raises(NotAvailableError, match="no EGL renderer plugin"):
+        generate_dataset(tmp_path / "d", 1, seed=SEED, size=64, progress=False, renderer="egl")
+    assert not (tmp_path / "d").exists()
+
+
 def test_egl_draws_each_scene_with_its_own_textures():
     """The EGL plugin keeps a reset client's old textures under their ids: scene 1 must not depend on what was
     drawn before it."""

@@ -352,6 +352,13 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
 
     if cfg.renderer not in RENDERERS:
         raise InputError(f"Unknown renderer {cfg.renderer!r}; use one of {', '.join(RENDERERS)}.")
+    if cfg.renderer == "egl":  # say it before anything is written, not at the first scene
+        from lgdkit.bullet import quiet_fds
+        from lgdkit.scene.camera import egl_client
+
+        probe = egl_client()
+        with quiet_fds():
+            probe.disconnect()
     assets = None
     if cfg.assets:
         cfg.assets = str(Path(cfg.assets).expanduser().absolute())

@@ -118,13 +118,15 @@ def egl_client():
     import importlib.util
 
     from lgdkit.bullet import new_client, quiet_fds
+    from lgdkit.errors import NotAvailableError
 
+    found = importlib.util.find_spec("eglRenderer")  # pybullet's Linux wheels ship it
+    if found is None:
+        raise NotAvailableError("this pybullet has no EGL renderer plugin (eglRenderer); use --renderer tiny.")
     client = new_client()
     with quiet_fds():  # the plugin prints its OpenGL driver's name on stdout
-        plugin = client.loadPlugin(importlib.util.find_spec("eglRenderer").origin, "_eglRendererPlugin")
+        plugin = client.loadPlugin(found.origin, "_eglRendererPlugin")
     if plugin < 0:
-        from lgdkit.errors import NotAvailableError
-
         client.disconnect()
         raise NotAvailableError("pybullet's EGL renderer plugin did not load (no EGL/OpenGL driver here); "
                                 "use --renderer tiny.")

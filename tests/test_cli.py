@@ -47,7 +47,7 @@ def test_global_flags_after_the_verb(capsys, tmp_path):
 @pytest.mark.parametrize("argv, hint", [
     (["detect", "a.png", "grasp it", "--topk", "3"], "did you mean --top-k?"),
     (["detect", "a.png", "grasp it", "--atention"], "did you mean --attention?"),
-    (["bench", "latency", "--run=3", "--thraeds"], "did you mean --threads?"),
+    (["bench", "latency", "--runs=3", "--thraeds"], "did you mean --threads?"),
     (["detct", "a.png"], "did you mean detect?"),
     (["data", "genrate", "out"], "did you mean generate?"),
 ])

@@ -130,6 +130,7 @@ class EfficientNetLite0Features(nn.Module):
     stride8_index: int
     stride16_index: int
     prefix_blocks: int
+    prefix_stage_channels: int
     prefix_channels: int
     out_channels: int
 
@@ -156,7 +157,8 @@ class EfficientNetLite0Features(nn.Module):
         self._blocks = nn.ModuleList(blocks)
         self.out_channels = (112 + 320 if multi_scale else 112) + (4 * 40 if fine else 0)
         self.prefix_blocks = sum(s[0] for s in _LITE0_STAGES[:4])  # to the 80-channel stage, stride 16
-        self.prefix_channels = 80 + (4 * 40 if fine else 0)
+        self.prefix_stage_channels = _LITE0_STAGES[3][5]
+        self.prefix_channels = self.prefix_stage_channels + (4 * 40 if fine else 0)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.suffix(self.prefix(x))
@@ -184,7 +186,7 @@ class EfficientNetLite0Features(nn.Module):
     @torch.jit.export
     def suffix(self, y: Tensor) -> Tensor:
         """``prefix``'s output -> the features (the blocks ``freeze="partial"`` trains)."""
-        x = y[:, :80]
+        x = y[:, : self.prefix_stage_channels]
         stride16 = x
         for i, block in enumerate(self._blocks):
             if i >= self.prefix_blocks:
@@ -196,7 +198,7 @@ class EfficientNetLite0Features(nn.Module):
         if self.multi_scale:
             out.append(F.interpolate(x, size=(gh, gw), mode="bilinear", align_corners=False))
         if self.fine:
-            out.append(y[:, 80:])
+            out.append(y[:, self.prefix_stage_channels:])
         return torch.cat(out, dim=1)
 
     def trainable_groups(self) -> Tuple[List[nn.Module], List[nn.Module]]:

@@ -70,4 +70,18 @@ $L train --data data/rw_train --init runs/rw --stage scorer --set samples=32 --o
 for d in rw_val rw_test test; do $L eval --model runs/rw_scorer --data data/$d --json | tee runs/rw_eval_$d.json; done
 # 12. its score calibrated on the validation seeds (rankings unchanged): --conf reads as P(success)
 $L eval --model runs/rw_scorer --data data/rw_val --calibrate runs/rw_calibrated --json
-.venv/bin/python -m lgdkit.model.io runs/rw_calibrated lgdkit/assets/default 32   # fp16, default K = 32
+# 13. the same world path-traced (issue 15): 6,000 base scenes rendered by Mitsuba 3 (16 spp; needs the render
+#     extra, `pip install -e '.[render]'`), 900 steps from stage 10 (not 12: its ranking is retrained in 14)
+.venv/bin/python -c "import mitsuba" 2> /dev/null || .venv/bin/pip install -q -e '.[render]'
+$L data generate data/rx_mts --scenes 6000 --seed 9100 --split base --distractors all --workers 2 --renderer mitsuba "${W[@]}"
+$L train --data data/rx_mts --init runs/rw --out runs/mx --batch-size 64 --lr 1e-4 --warmup-steps 30 \
+    --max-steps 900 --ckpt-every 300 --val-data data/rw_val --val-every 900 --threads 2 \
+    $([ -f runs/mx/checkpoint/config.json ] && echo --resume)
+# 14. its learned ranking, on its own samples of the Mitsuba scenes
+$L train --data data/rx_mts --init runs/mx --stage scorer --set samples=32 --out runs/mx_scorer \
+    --max-steps 600 --lr 1e-3 --warmup-steps 50 --val-data data/rw_val --val-every 600 --ckpt-every 200 --threads 2 \
+    $([ -f runs/mx_scorer/checkpoint/config.json ] && echo --resume)
+for d in rw_val rw_test test; do $L eval --model runs/mx_scorer --data data/$d --json | tee runs/mx_eval_$d.json; done
+# 15. (shipped) its score calibrated on the validation seeds, as stage 12
+$L eval --model runs/mx_scorer --data data/rw_val --calibrate runs/mx_calibrated --json
+.venv/bin/python -m lgdkit.model.io runs/mx_calibrated lgdkit/assets/default 32   # fp16, default K = 32

@@ -69,7 +69,8 @@ def _encoder_settings(model) -> list:
     cfg = model.cfg
     settings = [cfg.vision, cfg.vision_pretrained, cfg.vision_weights, cfg.vision_multi_scale, cfg.image_size]
     # settings added later join the key only when set, so the caches written before them keep their keys
-    return settings + (["fine"] if cfg.vision_fine else []) + (["partial"] if cfg.vision_freeze == "partial" else [])
+    return (settings + (["fine"] if cfg.vision_fine else []) + (["partial"] if cfg.vision_freeze == "partial" else [])
+            + (["bf16"] if getattr(model.core.vision, "bf16", False) else []))  # with_precision("bf16")
 
 
 def _image_ids(image_paths: list) -> list:

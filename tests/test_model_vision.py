@@ -11,6 +11,7 @@ from lgdkit.model.vision import (
     IMAGENET_MEAN,
     IMAGENET_STD,
     EfficientNetLite0Features,
+    fold_batch_norms,
     lite0_weights_file,
     make_vision_encoder,
 )
@@ -101,6 +102,34 @@ def test_scripted_equals_eager(name, kwargs, size, tmp_path):
         scripted_x = scripted.preprocess(images)
         assert torch.equal(eager_x, scripted_x)
         assert torch.allclose(encoder(eager_x), scripted(scripted_x), atol=1e-5)
+
+
+@pytest.mark.parametrize("name, kwargs, size, norms", [("tiny", {}, 64, 4),
+                                                       ("efficientnet_lite0", {"fine": True}, 96, 48),
+                                                       ("resnet50", {}, 64, 1 + 13 * 3 + 3)])
+def test_fold_batch_norms_folds_every_norm_and_keeps_the_features(name, kwargs, size, norms):
+    """Every batch norm of each backbone folds into its convolution (none left), the features stay within
+    float rounding (norms with non-trivial statistics), and the folded encoder scripts and freezes."""
+    torch.manual_seed(3)
+    encoder = make_vision_encoder(name, pretrained=False, **kwargs)
+    for m in encoder.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    encoder.eval()
+    x = encoder.preprocess(torch.randint(0, 256, (1, 3, size, size), dtype=torch.uint8))
+    with torch.no_grad():
+        want = encoder(x)
+        assert fold_batch_norms(encoder) == norms
+        assert not any(isinstance(m, nn.BatchNorm2d) for m in encoder.modules())
+        got = encoder(x)
+        frozen = torch.jit.freeze(torch.jit.script(encoder))
+        assert torch.allclose(got, want, atol=1e-4 * want.abs().max().item())
+        assert torch.allclose(frozen(x), got, atol=1e-4 * want.abs().max().item())
+    with pytest.raises(ValueError, match="inference"):
+        fold_batch_norms(make_vision_encoder("tiny", pretrained=False, freeze="none").train())
 
 
 def test_preprocess_normalises_with_imagenet_buffers():

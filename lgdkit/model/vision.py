@@ -69,6 +69,7 @@ class MBConvBlock(nn.Module):
     has_expand: bool
     has_skip: bool
     drop_rate: float
+    CONV_BN = (("_expand_conv", "_bn0"), ("_depthwise_conv", "_bn1"), ("_project_conv", "_bn2"))  # fold_batch_norms
 
     def __init__(self, c_in: int, c_out: int, kernel: int, stride: int, expand: int, drop_rate: float):
         super().__init__()
@@ -127,6 +128,7 @@ class EfficientNetLite0Features(nn.Module):
 
     multi_scale: bool
     fine: bool
+    CONV_BN = (("_conv_stem", "_bn0"),)  # fold_batch_norms
     stride8_index: int
     stride16_index: int
     prefix_blocks: int
@@ -232,6 +234,8 @@ def lite0_weights_file() -> Path:
 class Bottleneck(nn.Module):
     """ResNet bottleneck (1x1, 3x3 with the stride, 1x1 x4), torchvision's parameter names."""
 
+    CONV_BN = (("conv1", "bn1"), ("conv2", "bn2"), ("conv3", "bn3"))  # fold_batch_norms
+
     def __init__(self, c_in: int, width: int, stride: int):
         super().__init__()
         c_out = width * 4
@@ -255,6 +259,8 @@ class Bottleneck(nn.Module):
 
 class ResNet50Features(nn.Module):
     """ResNet-50 up to ``layer3``: stride 16, 1024 channels (``layer4`` and ``fc`` are not built)."""
+
+    CONV_BN = (("conv1", "bn1"),)  # fold_batch_norms
 
     out_channels: int
     prefix_channels: int
@@ -337,6 +343,37 @@ class TinyCNN(nn.Module):
         return list(self.layers[:2]), list(self.layers[2:])
 
 
+# ------------------------------------------------------------------------------------ batch-norm folding
+
+
+def fold_batch_norms(module: nn.Module) -> int:
+    """Fold every batch norm that directly follows a convolution into that convolution's weights and bias
+    (``torch.nn.utils.fusion.fuse_conv_bn_eval``), replacing the norm by ``nn.Identity``, in place; returns how
+    many were folded. For inference only: ``module`` must be in eval mode. The pairs are those a module names
+    in its class's ``CONV_BN`` ((conv, norm) child names, the norm reading the conv's output and nothing else)
+    and, in an ``nn.Sequential``, a ``Conv2d`` followed by a ``BatchNorm2d``. ``torch.jit.freeze`` folds the
+    same pairs when its graph pattern matches; folding before scripting gives the eager twin of an export the
+    artifact's very weights, and does not depend on that pattern."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if module.training:
+        raise ValueError("fold_batch_norms is for inference: call .eval() first")
+    folded = 0
+    for parent in list(module.modules()):
+        pairs = list(getattr(type(parent), "CONV_BN", ()))
+        if isinstance(parent, nn.Sequential):
+            names = list(parent._modules)
+            pairs += [(a, b) for a, b in zip(names, names[1:])
+                      if isinstance(parent._modules[a], nn.Conv2d) and isinstance(parent._modules[b], nn.BatchNorm2d)]
+        for conv_name, bn_name in pairs:
+            conv, bn = getattr(parent, conv_name), getattr(parent, bn_name)
+            if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                setattr(parent, conv_name, fuse_conv_bn_eval(conv, bn))
+                setattr(parent, bn_name, nn.Identity())
+                folded += 1
+    return folded
+
+
 # -------------------------------------------------------------------------------------------- the wrapper
 
 
@@ -345,12 +382,16 @@ class VisionEncoder(nn.Module):
 
     Frozen parts (``freeze``) have no gradients and their batch-norm layers stay in eval mode whatever
     ``train()`` says, so a frozen backbone's features do not drift and can be cached.
+
+    ``bf16`` (set by :meth:`to_bf16`, for inference): the backbone's weights and convolutions are bfloat16; its
+    input is cast in and its features are cast back to float32, so callers see float32 as before.
     """
 
     out_channels: int
     stride: int
     name: str
     freeze: str
+    bf16: bool
 
     def __init__(self, backbone: nn.Module, name: str, freeze: str = "all"):
         super().__init__()
@@ -359,6 +400,7 @@ class VisionEncoder(nn.Module):
         self.backbone = backbone
         self.name = name
         self.freeze = freeze
+        self.bf16 = False
         self.out_channels = int(backbone.out_channels)
         self.stride = 16
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
@@ -384,7 +426,29 @@ class VisionEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         """``images float [B, 3, H, W]``, already normalised -> features ``[B, C, ceil(H/16), ceil(W/16)]``."""
+        if self.bf16:
+            return self.backbone(images.to(torch.bfloat16)).float()
         return self.backbone(images)
+
+    def prefix(self, images: Tensor) -> Tensor:
+        """The backbone's ``prefix`` (the part ``freeze="partial"`` keeps frozen) on normalised images, float32."""
+        if self.bf16:
+            return self.backbone.prefix(images.to(torch.bfloat16)).float()
+        return self.backbone.prefix(images)
+
+    def suffix(self, prefix: Tensor) -> Tensor:
+        """The backbone's ``suffix`` on :meth:`prefix`'s output -> the features, float32."""
+        if self.bf16:
+            return self.backbone.suffix(prefix.to(torch.bfloat16)).float()
+        return self.backbone.suffix(prefix)
+
+    def to_bf16(self) -> "VisionEncoder":
+        """For inference: the backbone's weights (and so its convolutions) in bfloat16, in place; the ImageNet
+        normalisation stays float32. Fold the batch norms first (:func:`fold_batch_norms`): a bf16 batch norm
+        after a bf16 convolution rounds twice."""
+        self.backbone.to(torch.bfloat16)
+        self.bf16 = True
+        return self
 
     @torch.jit.export
     def preprocess(self, images: Tensor) -> Tensor:

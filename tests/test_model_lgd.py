@@ -88,15 +88,20 @@ def test_sampler_coefficients_are_the_ddim_and_ddpm_steps(steps, ddpm):
         assert torch.allclose(c0 * x0 + ct * x + sigma * noise, want, atol=1e-5)
 
 
+@pytest.mark.parametrize("fused", [False, True])
 @pytest.mark.parametrize("preset,overrides", [("tiny", {}), ("tiny", {"use_x0_tilde": False}),
                                               ("tiny", {"denoiser_local": True})])
-def test_denoiser_condition_and_step_equal_forward(preset, overrides):
-    """The sampler's factored denoiser (loop-invariant terms once per query) is ``forward``."""
+def test_denoiser_condition_and_step_equal_forward(preset, overrides, fused):
+    """The sampler's factored denoiser (loop-invariant terms once per query) is ``forward``, and so is it with
+    its input layers fused for inference (``fuse_for_inference``)."""
     from lgdkit.model.lgd import Denoiser
 
     cfg = make_config(preset, **overrides)
     torch.manual_seed(1)
     den = Denoiser(cfg).eval()
+    if fused:
+        den.fuse_for_inference()
+        assert den.fused and "fused_in_w" not in den.state_dict()  # a snapshot, not part of a checkpoint
     B, K, S = 2, 3, 4
     t = torch.tensor([1000, 700, 300, 1])
     x0_tilde, z_vl = torch.randn(B, GRASP_DIM), torch.randn(B, cfg.d_vl)
@@ -107,6 +112,36 @@ def test_denoiser_condition_and_step_equal_forward(preset, overrides):
         cond = per_query.repeat_interleave(K, 0) + per_step[i]
         want = den(x, t[i].repeat(B * K), x0_tilde.repeat_interleave(K, 0), z_vl.repeat_interleave(K, 0), local)
         assert torch.allclose(den.step(x, cond, local), want, atol=1e-5)
+
+
+@pytest.mark.parametrize("local", [False, True])
+def test_fused_sampler_gives_the_unfused_samples_with_fewer_flops(local):
+    """``fuse_for_inference``: the whole DDIM sampler (LGDHead.generate) gives the same grasp vectors and scores
+    within float rounding, with fewer multiply-adds per step (FlopCounterMode counts, not timings)."""
+    import copy
+
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from lgdkit.model.lgd import LGDHead
+
+    cfg = make_config("tiny", denoiser_local=local)
+    torch.manual_seed(2)
+    head = LGDHead(cfg, 64, 32, 16).eval()
+    fused = copy.deepcopy(head)
+    fused.denoiser.fuse_for_inference()
+    patches, tokens = torch.randn(1, 64, 4, 4), torch.randn(1, 5, 32)
+    mask = torch.ones(1, 5, dtype=torch.bool)
+    flops = []
+    with torch.no_grad():
+        outs = []
+        for h in (head, fused):
+            with FlopCounterMode(display=False) as counter:
+                outs.append(h.generate(patches, tokens, mask, 3, 5, 16, False))
+            flops.append(counter.get_total_flops())
+    (x0, scores, attn), (fx0, fscores, fattn) = outs
+    assert torch.equal(attn, fattn)
+    assert torch.allclose(fx0, x0, atol=1e-4) and torch.allclose(fscores, scores, atol=1e-4)
+    assert flops[1] < flops[0]
 
 
 def test_codec_round_trip_and_angle_periodicity(tiny_model):

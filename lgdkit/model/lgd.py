@@ -127,6 +127,34 @@ class Denoiser(nn.Module):
              for _ in range(cfg.denoiser_layers)]
         )
         self.out = nn.Sequential(nn.LayerNorm(hid), nn.Linear(hid, GRASP_DIM))
+        # the sampler's fused input layers (``fuse_for_inference``; empty and unused until then, not saved)
+        self.fused = False
+        for name in ("fused_in_w", "fused_in_b", "fused_mid_w", "fused_mid_b"):
+            self.register_buffer(name, torch.zeros(0), persistent=False)
+
+    @torch.no_grad()
+    def fuse_for_inference(self) -> None:
+        """Fold the sampler's per-step input layers into fewer, larger ones (for inference: the fused weights
+        are a snapshot, training the layers afterwards does not update them). In :meth:`step`, x_t and the
+        local features each go through their MLP (Linear, SiLU, Linear) and then through their slice of
+        ``inp``: the second Linear and the slice are one linear map, so their product is precomputed
+        (``fused_mid_w``, its bias joins the per-query term), and the two first Linears become one
+        block-diagonal Linear over [x_t, local] (``fused_in_w``): four matmuls a step become two, with the
+        same arithmetic up to float rounding (products computed in float64)."""
+        w = self.inp.weight.double()
+        o = self.d_ts + self.d_vlp
+        mlps, slices = [self.df], [w[:, o:o + self.d_df]]
+        if self.use_local:
+            mlps.append(self.loc)
+            slices.append(w[:, w.shape[1] - self.d_df:])
+        first = [m[0] for m in mlps]
+        second = [m[2] for m in mlps]
+        dtype = self.inp.weight.dtype
+        self.fused_in_w = torch.block_diag(*[f.weight.double() for f in first]).to(dtype)
+        self.fused_in_b = torch.cat([f.bias.double() for f in first]).to(dtype)
+        self.fused_mid_w = torch.cat([sl @ l.weight.double() for sl, l in zip(slices, second)], 1).to(dtype)
+        self.fused_mid_b = torch.stack([sl @ l.bias.double() for sl, l in zip(slices, second)]).sum(0).to(dtype)
+        self.fused = True
 
     def forward(self, x_t: Tensor, t: Tensor, x0_tilde: Tensor, z_vl: Tensor, local: Tensor) -> Tensor:
         parts = [self.ts(timestep_embedding(t, self.d_ts)), self.vl(z_vl), self.df(x_t)]
@@ -151,11 +179,20 @@ class Denoiser(nn.Module):
         o += self.d_vlp + self.d_df
         if self.use_x0_tilde:
             per_query = per_query + F.linear(self.est(x0_tilde), w[:, o:o + self.d_df])
+        if self.fused:
+            per_query = per_query + self.fused_mid_b
         return per_step, per_query
 
     def step(self, x_t: Tensor, cond: Tensor, local: Tensor) -> Tensor:
         """= ``forward`` given ``cond`` [R, hid] (a row of :meth:`condition`'s per-step part plus its query's
         per-query part): x_t [R, 6], local [R, d] -> x̂0 [R, 6]."""
+        if self.fused:  # fuse_for_inference: two matmuls instead of four
+            z = torch.cat([x_t, local], dim=-1) if self.use_local else x_t
+            h = torch.addmm(cond, F.silu(torch.addmm(self.fused_in_b, z, self.fused_in_w.t())),
+                            self.fused_mid_w.t())
+            for blk in self.blocks:
+                h = h + blk(h)
+            return self.out(h)
         w = self.inp.weight
         o = self.d_ts + self.d_vlp
         h = torch.addmm(cond, self.df(x_t), w[:, o:o + self.d_df].t())
@@ -376,11 +413,14 @@ class LGDHead(nn.Module):
         t_all = torch.tensor(ts, dtype=torch.int64, device=patches.device)
         per_step, per_query = self.denoiser.condition(t_all, x0_tilde, z_vl)
         per_query = per_query.unsqueeze(1).expand(B, K, per_query.shape[-1]).reshape(B * K, -1)
+        # DDIM's few steps: every step's conditioning [S, B*K, hid] in one op (DDPM's 1000: per step)
+        cond = per_step.unsqueeze(1) + per_query.unsqueeze(0) if not ddpm else per_step
         coef = self.diffusion.coefficients(ts, ddpm)
         for i in range(len(ts)):
             c = coef[i]
             local = self.local_features_at(fmap, x, c[0])
-            x0_hat = self.denoiser.step(x, per_query + per_step[i], local).clamp(-1.0, 1.0)
+            cond_i = per_query + per_step[i] if ddpm else cond[i]
+            x0_hat = self.denoiser.step(x, cond_i, local).clamp(-1.0, 1.0)
             if ddpm and ts[i] > 1:
                 noise = gaussian_noise(seed, n, i + 1).to(patches.device).reshape(B * K, D)
                 x = torch.add(x0_hat * c[1], x, alpha=c[2]) + noise * c[3]
@@ -666,7 +706,7 @@ class LGD(nn.Module):
         keeps frozen), no gradient: what ``lgdkit.prepare`` caches for a partially frozen backbone."""
         vision = self.core.vision
         with torch.no_grad():
-            return vision.backbone.prefix(vision.preprocess(images))
+            return vision.prefix(vision.preprocess(images))
 
     def batch_features(self, batch: dict) -> Tensor:
         """A batch's image features ``[B, C, gh, gw]`` from whichever it holds: ``patches`` (cached features of
@@ -676,7 +716,7 @@ class LGD(nn.Module):
         if "patches" in batch:
             return batch["patches"].to(dev).float()
         if "prefix" in batch:
-            return self.core.vision.backbone.suffix(batch["prefix"].to(dev).float())
+            return self.core.vision.suffix(batch["prefix"].to(dev).float())
         return self.image_features(batch["image"].to(dev))
 
     def forward(self, batch: dict) -> Tuple[Tensor, dict]:

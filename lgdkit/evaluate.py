@@ -219,8 +219,9 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     (a model with ``predict()`` only) is always evaluated so. Both modes seed the noise by the sample's place
     (batched: per batch), so a per-query figure of an export is comparable with the per-query figure of the
     eager model it came from, not with the batched one. ``precision`` (fp32 | bf16 | int8): evaluate the
-    eager model with that precision's Linear layers (``lgdkit.export.with_precision``, the arithmetic of
-    ``lgdkit export --precision``), so a precision's accuracy cost is measured batched, on cached features.
+    eager model with that precision's Linear layers and, in bf16, vision convolutions
+    (``lgdkit.export.with_precision``, the arithmetic of ``lgdkit export --precision``), so a precision's
+    accuracy cost is measured batched, on cached features (bf16's own: ``lgdkit.prepare`` keys them apart).
 
     ``out``: a folder for the pictures (``lgdkit.figures``): ``failures.png`` (the top-1 outcome breakdown)
     and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the

@@ -9,9 +9,12 @@ original pixels. Rows are (x, y, w, h, θ, score), best first, in the convention
 ``config.json``, ``export.json`` (steps, samples, sampler, precision) and ``lgdkit_version.txt`` travel in
 ``_extra_files``.
 
-Speed: the scripted module is frozen (weights become constants; batch norm folded into the convolutions), the
-vision backbone runs channels-last, and ``precision`` can put the Linear layers (text encoder, fusion FFNs,
-denoiser, scorer) in bf16 (AMX / AVX-512 bf16 CPUs) or dynamic int8. ``torch.jit.optimize_for_inference``'s
+Speed: the vision backbone's batch norms are folded into its convolutions before scripting (the eager twin
+the self-check compares with computes with the same weights), the scripted module is frozen (weights become
+constants), the vision backbone runs channels-last, in fp32 the denoiser's per-step input layers are fused
+(``Denoiser.fuse_for_inference``), and ``precision`` can put the Linear layers (text encoder, fusion FFNs,
+denoiser, scorer) and the vision convolutions in bf16 (AMX / AVX-512 bf16 CPUs) or the Linear layers in
+dynamic int8. ``torch.jit.optimize_for_inference``'s
 MKL-DNN graph is not used: its artifact does not load back (``torch.jit.load`` fails on its constants).
 """
 
@@ -38,10 +41,11 @@ log = logging.getLogger(__name__)
 EXTRA_FILES = ("config.json", "export.json", "lgdkit_version.txt")
 # Self-check tolerance (``grasp_set_distance(artifact, eager twin)``, pixels) per precision. The twin is the
 # eager model with the same precision applied, so the check is the export's fidelity; what the precision costs
-# against fp32 is measured separately (docs/benchmarks.md §5). bf16/int8 round differently after freezing's
-# conv-bn folding, and the ten sampler steps amplify that (0.44 px measured on the default model in bf16); dynamic
-# int8 takes each activation's quantisation scale from its range, which those changes move: 3-4 px measured
-# (lower bounds), as far as int8 itself moves grasps from fp32 (5.5 px), hence its bound.
+# against fp32 is measured separately (docs/benchmarks.md §5). bf16/int8 round differently in the frozen graph
+# (measured when the twin did not yet fold its batch norms like the artifact, one source of that difference:
+# 0.44 px on the default model in bf16), and the ten sampler steps amplify that; dynamic int8 takes each
+# activation's quantisation scale from its range, which those changes move: 3-4 px measured (lower bounds), as
+# far as int8 itself moves grasps from fp32 (5.5 px), hence its bound.
 PRECISIONS = {"fp32": 1e-2, "bf16": 1.0, "int8": 8.0}
 METHODS = ("infer", "attention", "encode_prompt", "infer_tokens")
 
@@ -131,18 +135,30 @@ def _plain_linears(core: nn.Module) -> list[str]:
 def with_precision(core: nn.Module, precision: str) -> nn.Module:
     """A copy of ``core`` for inference at ``precision`` (fp32 | bf16 | int8); ``core`` is not changed.
 
-    All precisions: the vision backbone in channels-last memory format. bf16 and int8 change the Linear layers
+    All precisions: the vision backbone's batch norms folded into its convolutions
+    (:func:`lgdkit.model.vision.fold_batch_norms`, so that this eager twin computes with the artifact's very
+    weights) and the backbone in channels-last memory format. fp32: the denoiser's per-step input layers fused
+    (:meth:`lgdkit.model.lgd.Denoiser.fuse_for_inference`). bf16 and int8 (unfused) change the Linear layers
     of :func:`_plain_linears`: bf16 weights and matmuls, or dynamic int8 quantisation (int8 weights,
-    activations quantised per call). Everything else (convolutions, attention, norms, the sampler) stays fp32.
+    activations quantised per call); bf16 also runs the vision backbone's (folded) convolutions in bf16
+    (``VisionEncoder.to_bf16``). Everything else (int8's convolutions, attention, norms, the sampler) stays fp32.
     """
     if precision not in PRECISIONS:
         raise InputError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}.")
+    from lgdkit.model.vision import fold_batch_norms
+
     core = copy.deepcopy(core).eval()
+    fold_batch_norms(core.vision)
     core.vision.to(memory_format=torch.channels_last)
+    if precision == "fp32":  # the sampler's fused input layers (Denoiser); bf16 / int8 keep their Linear layers
+        for mod in core.modules():
+            if hasattr(mod, "fuse_for_inference"):
+                mod.fuse_for_inference()
     names = _plain_linears(core)
     if precision == "bf16":
         if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
             log.warning("this CPU has no native bf16 (AVX-512 bf16 / AMX): the bf16 export will be slow here")
+        core.vision.to_bf16()  # the folded convolutions in bf16 (input cast in, features cast back)
         for name in names:
             parent_name, _, leaf = name.rpartition(".")
             parent = core.get_submodule(parent_name) if parent_name else core

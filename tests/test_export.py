@@ -74,6 +74,38 @@ def test_reduced_precision_exports_check_against_their_twin_and_differ_from_fp32
     np.testing.assert_allclose(np.array(json.loads(done.stdout)), want.numpy(), atol=1e-4)
 
 
+def test_each_precision_folds_the_batch_norms_and_bf16_runs_the_convolutions_in_bf16(tiny_ckpt):
+    """The export's eager twin (``with_precision``): batch norms folded into the convolutions at every precision,
+    the convolutions in bf16 for bf16 only (features still float32 for the rest of the model, and cached apart
+    by ``lgdkit.prepare``), the sampler's input layers fused in fp32 only; the model itself is not changed."""
+    import copy
+
+    from torch import nn
+
+    from lgdkit.export import with_precision
+    from lgdkit.prepare import _encoder_settings
+
+    model = load_model(tiny_ckpt)
+    x = model.core.vision.preprocess(torch.randint(0, 256, (1, 3, 64, 64), dtype=torch.uint8))
+    with torch.no_grad():
+        want = model.core.vision(x)
+        for precision, conv_dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16), ("int8", torch.float32)):
+            core = with_precision(model.core, precision)
+            convs = [m for m in core.vision.modules() if isinstance(m, nn.Conv2d)]
+            assert convs and all(c.weight.dtype == conv_dtype for c in convs)
+            assert not any(isinstance(m, nn.BatchNorm2d) for m in core.vision.modules())
+            assert core.head.denoiser.fused == (precision == "fp32")
+            got = core.vision(x)
+            assert got.dtype == torch.float32
+            assert torch.allclose(got, want, atol=(1e-4 if conv_dtype == torch.float32 else 0.1) * want.abs().max())
+    assert any(isinstance(m, nn.BatchNorm2d) for m in model.core.vision.modules()) and not model.core.vision.bf16
+    twin = copy.copy(model)
+    twin.core = with_precision(model.core, "bf16")
+    assert _encoder_settings(twin) != _encoder_settings(model)
+    twin.core = with_precision(model.core, "int8")  # int8 computes the fp32 features: it shares their cache
+    assert _encoder_settings(twin) == _encoder_settings(model)
+
+
 def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_prompt_once(tiny_ckpt, tmp_path):
     export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=2, samples=3)
     module, _ = load_exported(tmp_path / "lgd.ts")

@@ -15,7 +15,8 @@ failed, fractions of all samples: success + failures = 1), per_source {source: {
 and any-of-K success per public dataset a sample came from, from a prompts.json sidecar; {} when no sample
 names one), steps, samples, sampler, ms_per_query, per_query (the queries ran one at a time through the model's
 predict(): --per-query, or a .ts export, whose K, steps and sampler are the ones it was exported with),
-precision (--precision: the Linear layers' arithmetic, as `lgdkit export --precision`).
+precision (--precision: the arithmetic of `lgdkit export --precision`: its Linear layers, and in bf16 the
+vision convolutions, whose features are cached apart).
 
 --shard K/N evaluates the batches b (of --batch-size samples, in dataset order) with b % N == K and prints
 the shard's record (JSON: per-sample outcomes); --merge combines the N records into the figures of one run:
@@ -53,7 +54,7 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="run each query through the model's predict(), one at a time (what detect and the robot "
                         "loop run; always so for a .ts export): compare an export with its eager model this way")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "int8"],
-                   help="evaluate a checkpoint with the Linear layers of `lgdkit export --precision` (default fp32)")
+                   help="evaluate a checkpoint with the arithmetic of `lgdkit export --precision` (default fp32)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 

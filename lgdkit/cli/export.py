@@ -13,7 +13,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--samples", type=int, default=None, help="grasp samples K baked in (default: the model's)")
     p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"], help="sampler baked in (ddpm: all T steps)")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "int8"],
-                   help="Linear layers in fp32, bf16 (for CPUs with AMX / AVX-512 bf16) or dynamic int8")
+                   help="Linear layers in fp32, bf16 (with the vision convolutions; for CPUs with AMX / AVX-512 "
+                        "bf16) or dynamic int8")
     p.add_argument("--tolerance", type=float, default=None,
                    help="max distance of the artifact's grasps from the eager model's at the same precision, "
                         "rows paired whatever their order, pixels (default: 0.01 fp32, 1.0 bf16, 8.0 int8)")

@@ -78,7 +78,7 @@ def test_each_precision_folds_the_batch_norms_and_bf16_runs_the_convolutions_in_
     """The export's eager twin (``with_precision``): batch norms folded into the convolutions at every precision,
     the convolutions in bf16 for bf16 only (features still float32 for the rest of the model, and cached apart
     by ``lgdkit.prepare``), the sampler's input layers fused in fp32 only; the model itself is not changed."""
-    import copy
+    from types import SimpleNamespace
 
     from torch import nn
 
@@ -99,11 +99,9 @@ def test_each_precision_folds_the_batch_norms_and_bf16_runs_the_convolutions_in_
             assert got.dtype == torch.float32
             assert torch.allclose(got, want, atol=(1e-4 if conv_dtype == torch.float32 else 0.1) * want.abs().max())
     assert any(isinstance(m, nn.BatchNorm2d) for m in model.core.vision.modules()) and not model.core.vision.bf16
-    twin = copy.copy(model)
-    twin.core = with_precision(model.core, "bf16")
-    assert _encoder_settings(twin) != _encoder_settings(model)
-    twin.core = with_precision(model.core, "int8")  # int8 computes the fp32 features: it shares their cache
-    assert _encoder_settings(twin) == _encoder_settings(model)
+    for precision in ("bf16", "int8"):  # int8 computes the fp32 features: it shares their cache, bf16 does not
+        twin = SimpleNamespace(cfg=model.cfg, core=with_precision(model.core, precision))
+        assert (_encoder_settings(twin) != _encoder_settings(model)) == (precision == "bf16")
 
 
 def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_prompt_once(tiny_ckpt, tmp_path):

@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # Fetches the public mesh collections the realistic world is made of and imports them into an asset library
-# (issue 15). Needs the internet (apt + git) once; the generator then reads only the library folder.
-#   bash scripts/get_assets.sh [LIBRARY_DIR]     (default: assets/, next to data/; both are git-ignored)
+# (issue 15). Needs the internet (apt + git + pip) once; the generator then reads only the library folder.
+#   bash scripts/get_assets.sh [LIBRARY_DIR] [VERSION]   (default: assets/ and version 1; both git-ignored)
+# VERSION 1 (default) is the library the shipped default model was trained on (scripts/default_model.sh);
+# VERSION 2 adds more household items of the same catalogue, pybullet_data's and robosuite's objects.
 # Sources and licences: docs/formats.md, "Asset libraries".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-assets}"
+VERSION="${2:-1}"
 SRC="${ASSET_SOURCES:-.asset_sources}"
 L=".venv/bin/lgdkit"
+case "$VERSION" in 1|2) ;; *) echo "get_assets.sh: VERSION must be 1 or 2, not '$VERSION'" >&2; exit 2;; esac
 mkdir -p "$SRC"
 # 1. Debian's sweethome3d-furniture (1.8-1): 820 OBJ models in .sh3f catalogues, CC0 and CC-BY 3.0.
 if [ ! -d "$SRC/sweethome3d" ]; then
@@ -20,6 +24,22 @@ if [ ! -d "$SRC/pybullet-object-models" ]; then
     git clone -q https://github.com/eleramp/pybullet-object-models "$SRC/pybullet-object-models"
     git -C "$SRC/pybullet-object-models" checkout -q 57cc400
 fi
+EXTRA=()
+if [ "$VERSION" = 2 ]; then
+    # 3. robosuite 1.5.2's object meshes and textures (MIT), from its PyPI wheel (not installed).
+    if [ ! -d "$SRC/robosuite" ]; then
+        .venv/bin/python -m pip download -q --no-deps robosuite==1.5.2 -d "$SRC"
+        .venv/bin/python -m zipfile -e "$SRC"/robosuite-1.5.2-py3-none-any.whl "$SRC/robosuite"
+    fi
+    # 4. pybullet_data: ships with the pybullet wheel already installed in .venv (zlib licence).
+    EXTRA=(--library-version 2 --robosuite "$SRC/robosuite"
+           --pybullet-data "$(.venv/bin/python -c 'import pybullet_data; print(pybullet_data.getDataPath())')")
+    # A version-1 library beside it lends its V-HACD parts to the identical meshes (REUSE=DIR to name another).
+    REUSE="${REUSE:-assets}"
+    if [ -f "$REUSE/assets.json" ] && [ "$(realpath "$REUSE")" != "$(realpath -m "$OUT")" ]; then
+        EXTRA+=(--reuse-collisions "$REUSE")
+    fi
+fi
 $L data assets build "$OUT" --sweethome3d "$SRC/sweethome3d/usr/share/sweethome3d/furniture" \
-    --ycb "$SRC/pybullet-object-models/pybullet_object_models/ycb_objects"
+    --ycb "$SRC/pybullet-object-models/pybullet_object_models/ycb_objects" "${EXTRA[@]}"
 $L data assets check "$OUT"

@@ -51,7 +51,21 @@ model#3=/test/sofa/box.obj
 width#3=200
 depth#3=90
 height#3=80
+id#4=Test#teddy
+name#4=Teddy bear
+model#4=/blendswap-cc-0/teddyBear/teddyBear.obj
+width#4=33.1
+depth#4=21.8
+height#4=32.2
+id#5=Test#bowl
+name#5=Bowl
+model#5=/scopia/bowl/bowl.obj
+width#5=40
+depth#5=40
+height#5=20
 """
+# Version-2 items of the fixture catalogue (their real catalogue model paths) and their folders in the zip.
+V2_MODELS = ("blendswap-cc-0/teddyBear/teddyBear.obj", "scopia/bowl/bowl.obj")
 CUBE = "\n".join(f"v {x} {y} {z}" for x in (-.03, .03) for y in (-.02, .02) for z in (0, .05)) + """
 f 1 2 4 3
 f 5 7 8 6
@@ -72,6 +86,9 @@ def _sources(tmp: Path) -> tuple[Path, Path]:
         for item in ("mug", "stapler", "sofa"):
             z.writestr(f"test/{item}/box.obj", BOX_OBJ)
             z.writestr(f"test/{item}/box.mtl", BOX_MTL)
+        for model in V2_MODELS:
+            z.writestr(model, BOX_OBJ.replace("box.mtl", "m.mtl"))
+            z.writestr(model.rsplit("/", 1)[0] + "/m.mtl", BOX_MTL)
         z.writestr("test/mug/oak_wood.jpg", wood.tobytes())
     ycb = tmp / "ycb"
     banana = ycb / "YcbBanana"
@@ -248,3 +265,173 @@ def test_sim_grasp_loop_sees_asset_objects(library):
     res = run_trials("grasp the stapler", scene="single", seed=0, trials=1, detector="oracle",
                      assets=str(library))
     assert len(res) == 1 and res[0].target.endswith("stapler")
+
+
+def _v2_sources(tmp: Path) -> tuple[Path, Path]:
+    """Small stand-ins for pybullet_data (a domino, a mug with its own collision mesh) and an unpacked
+    robosuite wheel (a textured lemon and the wheel's licence file)."""
+    pb = tmp / "pybullet_data"
+    (pb / "domino").mkdir(parents=True)
+    (pb / "domino" / "domino.obj").write_text(CUBE)
+    (pb / "objects").mkdir()
+    (pb / "objects" / "mug.obj").write_text(CUBE)
+    (pb / "objects" / "mug_col.obj").write_text(CUBE)
+    rs = tmp / "robosuite_wheel"
+    objs = rs / "robosuite" / "models" / "assets" / "objects" / "meshes"
+    objs.mkdir(parents=True)
+    tex_dir = rs / "robosuite" / "models" / "assets" / "textures"
+    tex_dir.mkdir()
+    tex = np.zeros((32, 32, 3), np.uint8)
+    tex[:] = (30, 200, 230)  # BGR yellow
+    cv2.imwrite(str(tex_dir / "lemon.png"), tex)
+    (objs / "lemon.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd ../../textures/lemon.png\n")
+    (objs / "lemon.obj").write_text("mtllib lemon.mtl\nusemtl m\nvt 0 0\n" + "\n".join(
+        "f " + " ".join(f"{i}/1" for i in ln.split()[1:]) if ln.startswith("f ") else ln
+        for ln in CUBE.splitlines()) + "\n")
+    lic = rs / "robosuite-1.5.2.dist-info" / "licenses"
+    lic.mkdir(parents=True)
+    (lic / "LICENSE").write_text("MIT License\n\nCopyright (c) 2022 Stanford Vision and Learning Lab\n")
+    return pb, rs
+
+
+@pytest.fixture(scope="module")
+def library_v2(tmp_path_factory, library) -> Path:
+    from lgdkit.scene.asset_import import build_library
+
+    tmp = tmp_path_factory.mktemp("assets_v2")
+    sh3d, ycb = _sources(tmp)
+    pb, rs = _v2_sources(tmp)
+    build_library(tmp / "lib", sweethome3d=sh3d, ycb=ycb, pybullet_data=pb, robosuite=rs, version=2,
+                  reuse_collisions=library, progress=False)  # V-HACD runs on the version-2 items only
+    return tmp / "lib"
+
+
+def test_v2_imports_the_new_items_at_real_size_and_keeps_every_v1_record(library, library_v2):
+    v1 = json.loads((library / "assets.json").read_text())
+    v2 = json.loads((library_v2 / "assets.json").read_text())
+    assert "version" not in v1 and v2["version"] == 2  # a version-1 index is what it was before versions
+    by_id = {a["id"]: a for a in v2["assets"]}
+    for rec in v1["assets"]:
+        assert by_id[rec["id"]] == rec, f"version 2 changed the version-1 record {rec['id']}"
+    new = {a["id"]: a for a in v2["assets"] if a["id"] not in {r["id"] for r in v1["assets"]}}
+    by_cat = {a["category"]: a for a in new.values()}
+    assert set(by_cat) == {"teddy_bear", "bowl", "domino", "mug", "lemon"}
+    teddy = by_cat["teddy_bear"]
+    # the catalogue's 33.1 x 21.8 x 32.2 cm display model, scaled uniformly to a 25 cm teddy bear
+    assert np.allclose(teddy["size_m"], np.array([33.1, 21.8, 32.2]) * 0.25 / 33.1, atol=1e-3)
+    assert (teddy["split"], teddy["noun"]) == ("new", "teddy bear")  # the procedural library's own
+    assert max(by_cat["bowl"]["size_m"]) == pytest.approx(0.16, abs=1e-3)
+    assert by_cat["domino"]["source"] == "pybullet_data" and max(by_cat["domino"]["size_m"]) == pytest.approx(0.05)
+    assert by_cat["mug"]["color"] == "red" and by_cat["mug"]["split"] == "base"
+    lemon = by_cat["lemon"]
+    assert (lemon["source"], lemon["licence"], lemon["color"]) == ("robosuite", "MIT", "yellow")
+    assert lemon["mass_kg"] == 0.1 and max(lemon["size_m"]) == pytest.approx(0.07, abs=1e-3)
+
+
+def test_every_asset_names_its_licence_file(library, library_v2):
+    for lib in (library, library_v2):
+        for a in json.loads((lib / "assets.json").read_text())["assets"]:
+            text = (lib / a["licence_file"]).read_text()
+            assert a["licence"] and text.strip(), a["id"]
+    assert "MIT License" in (library_v2 / "LICENSES" / "robosuite.txt").read_text()
+    assert "zlib" in (library_v2 / "LICENSES" / "pybullet_data.txt").read_text()
+
+
+def test_check_accepts_both_library_versions(library, library_v2, capsys):
+    from lgdkit.cli import main
+
+    for lib, version in ((library, 1), (library_v2, 2)):
+        assert main(["data", "assets", "check", str(lib)]) == 0
+        assert json.loads(capsys.readouterr().out)["version"] == version
+    d = json.loads((library_v2 / "assets.json").read_text())
+    d["version"] = 7
+    bad = library_v2.parent / "future"
+    import shutil
+
+    shutil.copytree(library_v2, bad)
+    (bad / "assets.json").write_text(json.dumps(d))
+    with pytest.raises(DataFormatError, match="library version 7"):
+        AssetLibrary(bad)
+
+
+def test_item_tables_map_each_source_item_once_and_by_version():
+    from lgdkit.scene import asset_import as ai
+    from lgdkit.scene.objects import CATEGORIES
+
+    teddy = {"name": "Teddy bear", "model": "/blendswap-cc-0/teddyBear/teddyBear.obj",
+             "width": "33.1", "depth": "21.8", "height": "32.2"}
+    assert ai.sh3d_entry(teddy, 1) is None and ai.sh3d_entry(teddy, 2) == ("teddy_bear", "teddy bear", 0.25)
+    big_cup = {"name": "Coffee cup", "model": "/x/cup.obj", "width": "40", "depth": "30", "height": "30"}
+    assert ai.sh3d_entry(big_cup, 1) is None and ai.sh3d_entry(big_cup, 2) is None  # v1 size rule kept
+    rows = [(c, n, s) for c, n, s in ai.SH3D_ITEMS_V2.values()]
+    rows += [(c, n, s) for c, n, s, *_ in ai.PYBULLET_ITEMS.values()]
+    rows += [(c, n, s) for c, n, s, _ in ai.ROBOSUITE_ITEMS.values()]
+    nouns: dict[str, set] = {}
+    for c, n, _ in [*rows, *((c, n, None) for c, n in ai.SH3D_ITEMS.values())]:
+        nouns.setdefault(c, set()).add(CATEGORIES[c].noun if c in CATEGORIES else n)
+    assert all(len(v) == 1 for v in nouns.values()), {c: v for c, v in nouns.items() if len(v) > 1}
+    assert all(0.01 < s <= ai.MAX_SIZE_M for _, _, s in rows)
+    assert not set(ai.SH3D_ITEMS_V2) & {m for m in ai.SH3D_ITEMS}  # keyed by model path, not by name
+
+
+def test_split_rule_keeps_old_splits_is_deterministic_and_leaves_a_third_unseen():
+    from lgdkit.scene import asset_import as ai
+    from lgdkit.scene.objects import CATEGORIES
+
+    for c in ai.V1_CATEGORIES:  # the rule version 1 had: the procedural split, else NEW_CATEGORIES
+        old = CATEGORIES[c].split if c in CATEGORIES else ("new" if c in ai.NEW_CATEGORIES else "base")
+        assert ai.category_split_of(c) == old, c
+    v2 = ai.V1_CATEGORIES | {v[0] for t in (ai.SH3D_ITEMS_V2, ai.PYBULLET_ITEMS, ai.ROBOSUITE_ITEMS)
+                             for v in t.values()}
+    for cats in (ai.V1_CATEGORIES, v2):
+        share = sum(ai.category_split_of(c) == "new" for c in cats) / len(cats)
+        assert share >= 0.30, share
+    # the hash rule sends about 35 % of unknown names to "new", each the same way every time
+    names = [f"thing_{k}" for k in range(2000)]
+    first = [ai.category_split_of(n) for n in names]
+    assert first == [ai.category_split_of(n) for n in names]
+    assert 0.31 < first.count("new") / len(names) < 0.39
+
+
+def test_corrupt_or_missing_assets_and_sources_are_one_line(library, tmp_path, capsys):
+    import shutil
+
+    from lgdkit.cli import main
+    from lgdkit.scene.asset_import import build_library
+
+    bad = tmp_path / "bad"
+    shutil.copytree(library, bad)
+    aid = json.loads((bad / "assets.json").read_text())["assets"][0]["id"]
+    visual = bad / "meshes" / aid / "visual.obj"
+    visual.write_text("\n".join(ln for ln in visual.read_text().splitlines() if not ln.startswith("v ")))
+    assert main(["data", "assets", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is corrupt" in err[0] and aid in err[0]
+    (bad / "meshes" / aid / "texture.png").write_bytes(b"")
+    with pytest.raises(DataFormatError, match="is empty"):
+        AssetLibrary(bad)
+    (tmp_path / "sh3d").mkdir()
+    (tmp_path / "sh3d" / "Broken.sh3f").write_bytes(b"not a zip")
+    with pytest.raises(DataFormatError, match="not a readable zip"):
+        build_library(tmp_path / "out", sweethome3d=tmp_path / "sh3d", progress=False)
+    with pytest.raises(InputError, match="library version 2"):
+        build_library(tmp_path / "out", robosuite=tmp_path, progress=False)
+    with pytest.raises(InputError, match="no robosuite objects folder"):
+        build_library(tmp_path / "out", robosuite=tmp_path, version=2, progress=False)
+
+
+def test_reuse_collisions_takes_the_convex_parts_of_an_identical_visual_mesh(library, tmp_path):
+    import shutil
+
+    from lgdkit.scene.asset_import import build_library
+
+    old = tmp_path / "old"
+    shutil.copytree(library, old)
+    stapler = next(a for a in json.loads((old / "assets.json").read_text())["assets"] if a["category"] == "stapler")
+    marked = CUBE.replace("v -0.03", "v -0.031")  # parts that V-HACD would not produce: only a copy has them
+    (old / "meshes" / stapler["id"] / "collision.obj").write_text(marked)
+    sh3d, ycb = _sources(tmp_path)
+    build_library(tmp_path / "new", sweethome3d=sh3d, reuse_collisions=old, progress=False)
+    assert (tmp_path / "new" / "meshes" / stapler["id"] / "collision.obj").read_text() == marked
+    with pytest.raises(InputError, match="not an asset library"):
+        build_library(tmp_path / "x", ycb=ycb, reuse_collisions=tmp_path, progress=False)

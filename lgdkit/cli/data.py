@@ -15,6 +15,8 @@ EPILOG = """examples:
   lgdkit data validate data/sim
   lgdkit data stats ~/datasets/cornell --format cornell
   lgdkit data assets build assets --sweethome3d SH3D_DIR --ycb YCB_DIR   (scripts/get_assets.sh fetches both)
+  lgdkit data assets build assets_v2 --library-version 2 --sweethome3d SH3D_DIR --ycb YCB_DIR \
+      --pybullet-data PB_DIR --robosuite RS_DIR --reuse-collisions assets   (scripts/get_assets.sh assets_v2 2)
   lgdkit data generate data/real --scenes 200 --assets assets
   lgdkit data generate data/s1 --scenes 1000 --shard 1/4     (on 4 machines: K = 0..3; docs/scaling.md)
   lgdkit data merge data/sim data/s0 data/s1 data/s2 data/s3
@@ -84,8 +86,20 @@ def register(sub, verb: str, help_text: str) -> None:
                     help="folder holding Sweet Home 3D furniture catalogues (*.sh3f; Debian sweethome3d-furniture)")
     ab.add_argument("--ycb", metavar="DIR", default=None,
                     help="folder holding YCB object folders (YcbBanana/, ...; eleramp/pybullet-object-models)")
+    ab.add_argument("--pybullet-data", metavar="DIR", default=None,
+                    help="pybullet_data folder (the pybullet wheel's; library version 2)")
+    ab.add_argument("--robosuite", metavar="DIR", default=None,
+                    help="unpacked robosuite wheel or its models/assets/objects folder (library version 2)")
+    ab.add_argument("--library-version", type=int, default=1, choices=(1, 2), metavar="{1,2}",
+                    help="which item tables to import: 1 (default) is the library the default model was "
+                         "trained on, 2 adds about 70 more household items and the pybullet_data and robosuite "
+                         "sources (docs/formats.md, 'Asset libraries')")
+    ab.add_argument("--reuse-collisions", metavar="LIBRARY", default=None,
+                    help="an existing asset library: meshes byte-identical to one of its own take its collision "
+                         "mesh instead of running V-HACD again (a version-2 build next to a version-1 library)")
     ab.set_defaults(func=run_assets_build)
-    ac = aa.add_parser("check", help="read an asset library and print its categories, splits and licences")
+    ac = aa.add_parser("check", help="read an asset library, every mesh and texture included, and print its "
+                                     "version, categories, splits and licences")
     ac.add_argument("library", metavar="DIR", help="asset library folder")
     ac.set_defaults(func=run_assets_check)
 
@@ -172,7 +186,9 @@ def run_validate(args) -> int:
 def run_assets_build(args) -> int:
     from lgdkit.scene.asset_import import build_library
 
-    summary = build_library(args.out, sweethome3d=args.sweethome3d, ycb=args.ycb)
+    summary = build_library(args.out, sweethome3d=args.sweethome3d, ycb=args.ycb, pybullet_data=args.pybullet_data,
+                            robosuite=args.robosuite, version=args.library_version,
+                            reuse_collisions=args.reuse_collisions)
     print_json(summary)
     print(f"next: lgdkit data generate data/real --scenes 200 --assets {args.out}")
     return 0
@@ -181,7 +197,9 @@ def run_assets_build(args) -> int:
 def run_assets_check(args) -> int:
     from lgdkit.scene.assets import AssetLibrary
 
-    print_json(AssetLibrary(args.library).summary())
+    lib = AssetLibrary(args.library)
+    lib.verify()
+    print_json(lib.summary())
     return 0
 
 

@@ -8,6 +8,14 @@ Sources (each read from a local folder; nothing is downloaded here, ``scripts/ge
 - ``ycb``: the YCB objects of the GitHub repository eleramp/pybullet-object-models (LGPL-2.1 repository;
   the YCB meshes themselves are CC-BY 4.0), OBJ in metres with V-HACD collision meshes. Where a texture
   image is absent from the snapshot, the object gets its real flat colour from ``YCB_ITEMS``.
+- ``pybullet_data`` (library version 2): the mug, soccer ball and domino of the folder the pybullet wheel
+  ships (zlib licence), ``PYBULLET_ITEMS``.
+- ``robosuite`` (library version 2): the six household objects of the robosuite PyPI wheel (MIT),
+  ``ROBOSUITE_ITEMS``.
+
+Library versions: 1 is the library the default model was trained on; 2 adds ``SH3D_ITEMS_V2`` and the two
+sources above. A version-1 record is the same in version 2 (ids, sizes, splits), and every category's split
+is fixed by ``category_split_of`` whatever else a library holds.
 
 Appearance is kept as colour: a model with one textured material keeps its texture and UVs; any other
 model gets a small atlas of flat colours, one cell per material (its diffuse colour, times the mean of its
@@ -27,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from lgdkit.errors import DataFormatError, InputError
-from lgdkit.scene.assets import ASSETS_FORMAT, INDEX_FILE
+from lgdkit.scene.assets import ASSETS_FORMAT, INDEX_FILE, LIBRARY_VERSIONS
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +105,102 @@ YCB_ITEMS = {
     "YcbTennisBall": ("ball", "ball", 0.058, (0.80, 0.90, 0.20)),
     "YcbTomatoSoupCan": ("can", "can", 0.349, (0.80, 0.15, 0.12)),
 }
+
+# Library version 2 (``--library-version 2``, issue 15): further household items of the same catalogues,
+# keyed by the catalogue's model path (several items share a name). Version 1 left them out because they
+# were not in ``SH3D_ITEMS`` or were larger than ``MAX_SIZE_M`` as catalogued (display-size models: a 45 cm
+# bowl, a 60 cm pair of pliers). Each is scaled uniformly (its catalogue proportions kept) to the real
+# longest side given here (m, at most ``MAX_SIZE_M``: kitchen tools of 30-35 cm are shortened to that).
+SH3D_ITEMS_V2 = {
+    "blendswap-cc-0/housePuzzle/housePuzzle.obj": ("jigsaw_puzzle", "jigsaw puzzle", 0.155),
+    "blendswap-cc-0/ruler/ruler.obj": ("ruler", "ruler", 0.25),
+    "blendswap-cc-0/speaker2/speaker2.obj": ("speaker", "loudspeaker", 0.22),
+    "blendswap-cc-0/speaker3/speaker3.obj": ("speaker", "loudspeaker", 0.26),
+    "blendswap-cc-0/tableFan/tableFan.obj": ("fan", "desk fan", 0.26),
+    "blendswap-cc-0/teddyBear/teddyBear.obj": ("teddy_bear", "teddy bear", 0.25),
+    "blendswap-cc-0/littlePlant/littlePlant.obj": ("plant", "potted plant", 0.2),
+    "blendswap-cc-0/kalender/kalender.obj": ("calendar", "desk calendar", 0.12),
+    "blendswap-cc-0/numberLock/numberLock.obj": ("padlock", "combination lock", 0.07),
+    "blendswap-cc-0/slippers/slippers.obj": ("slippers", "slippers", 0.26),
+    "blendswap-cc-0/cardGame/cardGame.obj": ("playing_cards", "playing cards", 0.2),
+    "blendswap-cc-0/bootie/bootie.obj": ("shoe", "shoe", 0.25),
+    "blendswap-cc-0/JapaneseLantern/JapaneseLantern.obj": ("lantern", "lantern", 0.25),
+    "blendswap-cc-by/boiler/boiler.obj": ("electric_kettle", "electric kettle", 0.22),
+    "blendswap-cc-by/choppingBoard/choppingBoard.obj": ("cutting_board", "cutting board", 0.27),
+    "blendswap-cc-by/gift/gift.obj": ("gift_box", "gift box", 0.16),
+    "blendswap-cc-by/largePan/largePan.obj": ("saucepan", "saucepan", 0.25),
+    "blendswap-cc-by/radio/radio.obj": ("radio", "radio", 0.22),
+    "blendswap-cc-by/kitchenScale/kitchenScale.obj": ("scale", "kitchen scale", 0.22),
+    "blendswap-cc-by/toyTrain/toyTrain.obj": ("toy_train", "toy train", 0.25),
+    "blendswap-cc-by/xylophone/xylophone.obj": ("xylophone", "xylophone", 0.25),
+    "blendswap-cc-by/campingLamp/campingLamp.obj": ("lantern", "lantern", 0.24),
+    "katorlegaz/bowl/bowl.obj": ("bowl", "bowl", 0.18),
+    "katorlegaz/newspaper/newspaper.obj": ("newspaper", "newspaper", 0.27),
+    "scopia/bowl/bowl.obj": ("bowl", "bowl", 0.16),
+    "scopia/bowlWithSalad/bowlWithSalad.obj": ("bowl", "bowl", 0.2),
+    "scopia/bowlWithFruits/bowlWithFruits.obj": ("fruit_bowl", "fruit bowl", 0.26),
+    "scopia/old_jar/old_jar.obj": ("jar", "jar", 0.2),
+    "scopia/sushi_tray/sushi_tray.obj": ("sushi", "sushi", 0.22),
+    "scopia/kitchen_tool1/kitchen_tool1.obj": ("serving_spoon", "serving spoon", 0.27),
+    "scopia/kitchen_tool2/kitchen_tool2.obj": ("skimmer", "skimmer", 0.27),
+    "scopia/kitchen_tool3/kitchen_tool3.obj": ("spatula", "spatula", 0.27),
+    "scopia/kitchen_tool4/kitchen_tool4.obj": ("pasta_server", "pasta server", 0.27),
+    "scopia/tray/tray.obj": ("tray", "tray", 0.27),
+    "scopia/vase1/vase1.obj": ("vase", "vase", 0.22),
+    "scopia/vase2/vase2.obj": ("vase", "vase", 0.2),
+    "scopia/vase3/vase3.obj": ("vase", "vase", 0.26),
+    "scopia/jar/jar.obj": ("vase", "vase", 0.24),
+    "scopia/apples/apples.obj": ("apples", "apples", 0.2),
+    "scopia/bandeja/bandeja.obj": ("letter_tray", "letter tray", 0.27),
+    "scopia/com_bath3_toalla/com_bath3_toalla.obj": ("towel", "towel", 0.18),
+    "scopia/frame1/frame1.obj": ("picture_frame", "picture frame", 0.18),
+    "scopia/frame2/frame2.obj": ("picture_frame", "picture frame", 0.18),
+    "scopia/birthday_cake/birthday_cake.obj": ("cake", "cake", 0.22),
+    "scopia/sneakers/sneakers.obj": ("shoe", "shoe", 0.27),
+    "scopia/woman_shoes/woman_shoes.obj": ("shoe", "shoe", 0.24),
+    "scopia/mocassin/mocassin.obj": ("shoe", "shoe", 0.26),
+    "scopia/bonsai-tree/bonsai-tree.obj": ("bonsai", "bonsai", 0.25),
+    "scopia/roasted-chicken/roasted-chicken.obj": ("roast_chicken", "roast chicken", 0.25),
+    "scopia/video-projector/video-projector.obj": ("projector", "projector", 0.27),
+    "scopia/casquette/casquette.obj": ("cap", "cap", 0.26),
+    "scopia/chapeau/chapeau.obj": ("hat", "hat", 0.27),
+    "scopia/casque/casque.obj": ("helmet", "helmet", 0.27),
+    "scopia/bague/bague.obj": ("ring", "ring", 0.024),
+    "scopia/marteau/marteau.obj": ("hammer", "hammer", 0.27),
+    "scopia/gant-textured/gant-textured.obj": ("glove", "glove", 0.24),
+    "scopia/smoke-detector/smoke-detector.obj": ("smoke_detector", "smoke detector", 0.1),
+    "scopia/pince-coupante/pince-coupante.obj": ("pliers", "pliers", 0.2),
+    "scopia/kitchenKnifeStandSet/kitchenKnifeStandSet.obj": ("knife_block", "knife block", 0.25),
+    "scopia/paperTowelHolder/paperTowelHolder.obj": ("paper_towel", "paper towel roll", 0.27),
+    "scopia/sandwichMaker/sandwichMaker.obj": ("sandwich_maker", "sandwich maker", 0.25),
+    "scopia/spiceTower/spiceTower.obj": ("spice_rack", "spice rack", 0.25),
+    "scopia/steak/steak.obj": ("steak", "steak", 0.2),
+    "scopia/toaster/toaster.obj": ("toaster", "toaster", 0.27),
+}
+
+# Version 2: pybullet_data (shipped in the pybullet wheel) file -> (category, noun, real longest side m,
+# mass kg, flat colour RGB 0..1 where the mesh has no texture, collision file or None for V-HACD).
+PYBULLET_ITEMS = {
+    "objects/mug.obj": ("mug", "mug", 0.12, 0.3, (1.0, 0.2, 0.2), "objects/mug_col.obj"),
+    "soccerball.obj": ("ball", "ball", 0.16, 0.25, None, None),
+    "domino/domino.obj": ("domino", "domino", 0.05, 0.01, None, None),
+}
+
+# Version 2: robosuite's objects (the PyPI wheel's robosuite/models/assets/objects/meshes/<name>.obj, in
+# metres, textured through their MTL) -> (category, noun, real longest side m, mass kg).
+ROBOSUITE_ITEMS = {
+    "bottle": ("bottle", "bottle", 0.2, 0.5),
+    "bread": ("bread", "bread", 0.12, 0.06),
+    "can": ("soda_can", "soda can", 0.122, 0.37),
+    "cereal": ("cereal_box", "cereal box", 0.26, 0.4),
+    "lemon": ("lemon", "lemon", 0.07, 0.1),
+    "milk": ("milk_carton", "milk carton", 0.19, 1.05),
+}
+
+# A category first named in a later library version goes to the unseen split ("new") when the first byte
+# of SHA-256("lgdkit-split:" + category) is below this (35 % of the byte range): deterministic, independent
+# of which other categories a library holds, and never moving a category already in a split.
+NEW_SPLIT_BYTE = 90
 
 # The split of each category the procedural library does not have: about 30 % unseen, chosen to mix
 # categories that look like ImageNet classes and ones that do not.
@@ -333,10 +437,36 @@ def _safe_id(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
 
 
-def _sh3d_items(root: Path):
-    """(catalogue path, licence text, item dict) for each usable item of every .sh3f below root."""
+def sh3d_entry(it: dict, version: int = 1):
+    """``(category, noun, real longest side m or None)`` of a Sweet Home 3D catalogue item in library
+    ``version``, or None where that version leaves it out. Version 1 takes ``SH3D_ITEMS`` by name at the
+    catalogue's own size (at most ``MAX_SIZE_M``); version 2 adds ``SH3D_ITEMS_V2`` by model path."""
+    if it.get("name") in SH3D_ITEMS:
+        try:
+            size_cm = np.array([float(it["width"]), float(it["depth"]), float(it["height"])])
+        except (KeyError, ValueError):
+            return None
+        if size_cm.max() / 100.0 > MAX_SIZE_M or size_cm.min() <= 0:
+            return None
+        return (*SH3D_ITEMS[it["name"]], None)
+    if version >= 2:
+        return SH3D_ITEMS_V2.get(it.get("model", "").lstrip("/"))
+    return None
+
+
+def _open_zip(path: Path) -> zipfile.ZipFile:
+    try:
+        return zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile) as e:
+        raise DataFormatError(f"catalogue {path} is not a readable zip file ({e}): fetch it again "
+                              "(scripts/get_assets.sh).") from None
+
+
+def _sh3d_items(root: Path, version: int = 1):
+    """(catalogue path, licence text, item dict, (category, noun, longest side)) for each item of every
+    .sh3f below root that library ``version`` imports."""
     for cat in sorted(root.rglob("*.sh3f")):
-        with zipfile.ZipFile(cat) as z:
+        with _open_zip(cat) as z:
             names = z.namelist()
             if "PluginFurnitureCatalog.properties" not in names:
                 continue
@@ -349,15 +479,11 @@ def _sh3d_items(root: Path):
                     items.setdefault(int(m.group(2)), {})[m.group(1)] = m.group(3)
             for k in sorted(items):
                 it = items[k]
-                if it.get("name") not in SH3D_ITEMS or "model" not in it:
+                if "model" not in it:
                     continue
-                try:
-                    size_cm = np.array([float(it["width"]), float(it["depth"]), float(it["height"])])
-                except (KeyError, ValueError):
-                    continue
-                if size_cm.max() / 100.0 > MAX_SIZE_M or size_cm.min() <= 0:
-                    continue
-                yield cat, licence, it
+                entry = sh3d_entry(it, version)
+                if entry is not None:
+                    yield cat, licence, it, entry
 
 
 def _import_surfaces(root: Path, out: Path) -> dict:
@@ -369,7 +495,7 @@ def _import_surfaces(root: Path, out: Path) -> dict:
     prov: dict[str, dict] = {}
     for cat in sorted(root.rglob("*.sh3f")):
         licence = "CC0-1.0" if "CC-0" in cat.stem else "CC-BY-3.0"
-        with zipfile.ZipFile(cat) as z:
+        with _open_zip(cat) as z:
             lic_path = out / "LICENSES" / f"sweethome3d-{cat.stem}.txt"
             if not lic_path.exists() and "LICENSE.TXT" in z.namelist():
                 lic_path.write_text(z.read("LICENSE.TXT").decode("latin-1"))
@@ -391,14 +517,85 @@ def _import_surfaces(root: Path, out: Path) -> dict:
     return prov
 
 
-def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) -> dict:
+def category_split_of(category: str) -> str:
+    """The split an imported category goes to: the procedural library's own where it has the category; for
+    a category of library version 1, membership of ``NEW_CATEGORIES``; for one first named later, the
+    ``NEW_SPLIT_BYTE`` hash rule. Deterministic and independent of the other categories of a library."""
+    import hashlib
+
+    from lgdkit.scene.objects import CATEGORIES
+
+    known = CATEGORIES.get(category)
+    if known is not None:
+        return known.split
+    if category in V1_CATEGORIES:
+        return "new" if category in NEW_CATEGORIES else "base"
+    return "new" if hashlib.sha256(f"lgdkit-split:{category}".encode()).digest()[0] < NEW_SPLIT_BYTE else "base"
+
+
+V1_CATEGORIES = frozenset({c for c, _ in SH3D_ITEMS.values()} | {v[0] for v in YCB_ITEMS.values()})
+
+PYBULLET_LICENCE = ("pybullet_data, as shipped in the pybullet wheel (github.com/bulletphysics/bullet3, "
+                    "examples/pybullet/gym/pybullet_data), under bullet3's zlib licence: 'This software is "
+                    "provided as-is, without any express or implied warranty. Permission is granted to anyone "
+                    "to use this software for any purpose, including commercial applications, and to alter it "
+                    "and redistribute it freely, subject to the following restrictions: 1. The origin of this "
+                    "software must not be misrepresented; 2. Altered source versions must be plainly marked as "
+                    "such; 3. This notice may not be removed or altered from any source distribution.' The "
+                    "domino model: 'URDF model created by Erwin Coumans. Mesh / texture created in Blender' "
+                    "(domino/license.txt asks for a citation of PyBullet, Coumans and Bai 2016-2019).\n")
+
+
+def _robosuite_objects(root: Path) -> Path:
+    """The ``objects`` folder of a robosuite copy: ``root`` itself, or ``robosuite/models/assets/objects``
+    below it (an unpacked wheel)."""
+    for cand in (root, root / "robosuite" / "models" / "assets" / "objects", root / "models" / "assets" / "objects"):
+        if (cand / "meshes").is_dir():
+            return cand
+    raise InputError(f"--robosuite {root} holds no robosuite objects folder (robosuite/models/assets/objects/"
+                     "meshes; scripts/get_assets.sh unpacks the PyPI wheel).")
+
+
+def _file_sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _collision_cache(library) -> dict[str, Path]:
+    """{SHA-256 of visual.obj: collision.obj} over an existing library's meshes (``--reuse-collisions``)."""
+    root = Path(library)
+    if not (root / INDEX_FILE).is_file():
+        raise InputError(f"--reuse-collisions {root} is not an asset library (no {INDEX_FILE}).")
+    cache = {}
+    for d in sorted((root / "meshes").glob("*")):
+        if (d / "visual.obj").is_file() and (d / "collision.obj").is_file():
+            cache[_file_sha256(d / "visual.obj")] = d / "collision.obj"
+    return cache
+
+
+def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robosuite=None, version: int = 1,
+                  reuse_collisions=None, progress: bool = True) -> dict:
     """Import the named sources into an asset library at ``out_dir`` (written atomically: a temporary folder
-    renamed at the end); returns the library's summary."""
+    renamed at the end); returns the library's summary.
+
+    ``version`` picks the item tables: 1 is the library the default model was trained on (``SH3D_ITEMS``,
+    ``YCB_ITEMS``); 2 adds ``SH3D_ITEMS_V2`` and the ``pybullet_data`` / ``robosuite`` sources. The records
+    version 1 writes are the same in version 2 (same ids, sizes, splits).
+
+    ``reuse_collisions`` names an existing library: an asset whose ``visual.obj`` is byte-identical to one
+    of its meshes takes that mesh's ``collision.obj`` instead of running V-HACD again (the same input gives
+    the same convex parts), so a version-2 build runs V-HACD only on the items version 1 did not have."""
     from lgdkit.logutil import progress as progress_bar
     from lgdkit.scene.assets import AssetLibrary
     from lgdkit.scene.objects import CATEGORIES
 
-    if sweethome3d is None and ycb is None:
+    if version not in LIBRARY_VERSIONS:
+        raise InputError(f"library version {version!r} is not one of {', '.join(map(str, LIBRARY_VERSIONS))}.")
+    if version < 2 and (pybullet_data is not None or robosuite is not None):
+        raise InputError("the pybullet_data and robosuite sources belong to library version 2: add "
+                         "--library-version 2.")
+    if sweethome3d is None and ycb is None and pybullet_data is None and robosuite is None:
         raise InputError("name at least one source: --sweethome3d DIR and/or --ycb DIR (scripts/get_assets.sh).")
     out = Path(out_dir).absolute()
     if out.exists() and not (out / INDEX_FILE).is_file():
@@ -409,10 +606,6 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
     (tmp / "LICENSES").mkdir()
     records = []
 
-    def split_of(cat: str) -> str:
-        known = CATEGORIES.get(cat)
-        return known.split if known is not None else ("new" if cat in NEW_CATEGORIES else "base")
-
     def noun_of(cat: str, noun: str) -> str:
         known = CATEGORIES.get(cat)
         return known.noun if known is not None else noun
@@ -422,7 +615,7 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
         root = Path(sweethome3d)
         if not root.exists():
             raise InputError(f"--sweethome3d {root} does not exist (scripts/get_assets.sh fetches it).")
-        jobs += [("sweethome3d", x) for x in _sh3d_items(root)]
+        jobs += [("sweethome3d", x) for x in _sh3d_items(root, version)]
         if not jobs:
             raise InputError(f"no Sweet Home 3D catalogue (*.sh3f) with known items below {root}.")
     if ycb is not None:
@@ -431,12 +624,27 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
         if not dirs:
             raise InputError(f"no YCB object folders (YcbBanana, ...) below {root}.")
         jobs += [("ycb", d) for d in dirs]
+    if pybullet_data is not None:
+        root = Path(pybullet_data)
+        found = [rel for rel in PYBULLET_ITEMS if (root / rel).is_file()]
+        if not found:
+            raise InputError(f"--pybullet-data {root} holds none of {', '.join(PYBULLET_ITEMS)} "
+                             "(python -c 'import pybullet_data; print(pybullet_data.getDataPath())').")
+        jobs += [("pybullet_data", (root, rel)) for rel in found]
+    if robosuite is not None:
+        objs_dir = _robosuite_objects(Path(robosuite))
+        found = [n for n in ROBOSUITE_ITEMS if (objs_dir / "meshes" / f"{n}.obj").is_file()]
+        if not found:
+            raise InputError(f"--robosuite {robosuite} holds none of the meshes {', '.join(ROBOSUITE_ITEMS)}.")
+        jobs += [("robosuite", (objs_dir, n)) for n in found]
+    cache = _collision_cache(reuse_collisions) if reuse_collisions is not None else {}
     bar = progress_bar(total=len(jobs), desc="assets", **({} if progress else {"disable": True}))
     seen_ids: set[str] = set()
     sh3d_extract = tmp / "_src"
     for source, job in jobs:
+        given, flat, mass = None, None, None
         if source == "sweethome3d":
-            cat_file, licence, it = job
+            cat_file, licence, it, (category, noun, longest) = job
             lic_name = f"sweethome3d-{cat_file.stem}"
             lic_path = tmp / "LICENSES" / f"{lic_name}.txt"
             if not lic_path.exists():
@@ -444,7 +652,7 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
             model = it["model"].lstrip("/")
             folder = model.rsplit("/", 1)[0]
             dest = sh3d_extract / cat_file.stem
-            with zipfile.ZipFile(cat_file) as zz:
+            with _open_zip(cat_file) as zz:
                 for n in zz.namelist():
                     if n.startswith(folder + "/") and not n.endswith("/"):
                         zz.extract(n, dest)
@@ -458,14 +666,14 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
             w = mesh.v @ R.T
             ext = np.maximum(w.max(0) - w.min(0), 1e-9)
             size = np.array([float(it["width"]), float(it["depth"]), float(it["height"])]) / 100.0
+            if longest is not None:  # version 2: the catalogue's proportions at the real size
+                size = size * (longest / size.max())
             T = _normalise(mesh.v, R, size / ext)
-            category, noun = SH3D_ITEMS[it["name"]]
             aid = _safe_id(f"sh3d_{cat_file.stem}_{it['name']}")
             lic_short = "CC0-1.0" if "CC-0" in cat_file.stem or "Zero" in licence[:300] else "CC-BY-3.0"
-            author, given, flat = it.get("creator", ""), None, None
+            author = it.get("creator", "")
             name = it["name"]
-            mass = None
-        else:
+        elif source == "ycb":
             d = job
             lic_name = "ycb"
             lic_path = tmp / "LICENSES" / "ycb.txt"
@@ -489,6 +697,34 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
             given = ObjMesh(d / "collision_vhacd.obj") if (d / "collision_vhacd.obj").is_file() else None
             aid = _safe_id(d.name)
             lic_short, author, name = "CC-BY-4.0", "YCB", d.name
+        elif source == "pybullet_data":
+            root, rel = job
+            lic_name = "pybullet_data"
+            (tmp / "LICENSES" / "pybullet_data.txt").write_text(PYBULLET_LICENCE)
+            category, noun, longest, mass, rgb, col = PYBULLET_ITEMS[rel]
+            mesh = ObjMesh(root / rel)
+            flat = rgb
+            # pybullet_data is z up like the library; scaled uniformly to the real size.
+            T = _normalise(mesh.v, np.eye(3), np.full(3, longest / max(np.ptp(mesh.v, 0).max(), 1e-9)))
+            given = ObjMesh(root / col) if col is not None and (root / col).is_file() else None
+            aid = _safe_id(f"pybullet_{Path(rel).stem}")
+            lic_short, author, name = "Zlib", "Erwin Coumans (pybullet_data)", rel
+        else:
+            objs_dir, n = job
+            lic_name = "robosuite"
+            lic_path = tmp / "LICENSES" / "robosuite.txt"
+            if not lic_path.exists():
+                found = [f for par in list(objs_dir.parents)[:5]
+                         for f in sorted(par.glob("robosuite-*.dist-info/licenses/LICENSE"))]
+                lic_path.write_text((found[0].read_text() if found else "MIT License, Copyright (c) 2022 Stanford "
+                                     "Vision and Learning Lab and UT Robot Perception and Learning Lab.\n")
+                                    + "\n(robosuite 1.5.2, PyPI wheel, robosuite/models/assets/objects)\n")
+            category, noun, longest, mass = ROBOSUITE_ITEMS[n]
+            mesh = ObjMesh(objs_dir / "meshes" / f"{n}.obj")
+            # robosuite's meshes are z up, in metres; scaled uniformly to the real size.
+            T = _normalise(mesh.v, np.eye(3), np.full(3, longest / max(np.ptp(mesh.v, 0).max(), 1e-9)))
+            aid = _safe_id(f"robosuite_{n}")
+            lic_short, author, name = "MIT", "robosuite", n
         base, k = aid, 2
         while aid in seen_ids:
             aid, k = f"{base}_{k}", k + 1
@@ -496,10 +732,14 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
         mdir = tmp / "meshes" / aid
         mdir.mkdir()
         v, color = write_visual(mesh, T, mdir, flat_rgb=flat)
-        _write_collision(mdir / "visual.obj", mdir / "collision.obj", given, T)
+        cached = cache.get(_file_sha256(mdir / "visual.obj")) if cache and given is None else None
+        if cached is not None:
+            shutil.copyfile(cached, mdir / "collision.obj")
+        else:
+            _write_collision(mdir / "visual.obj", mdir / "collision.obj", given, T)
         size = v.max(0) - v.min(0)
         records.append({
-            "id": aid, "category": category, "noun": noun_of(category, noun), "split": split_of(category),
+            "id": aid, "category": category, "noun": noun_of(category, noun), "split": category_split_of(category),
             "name": name, "source": source, "licence": lic_short, "licence_file": f"LICENSES/{lic_name}.txt",
             "author": author, "size_m": [round(float(s), 4) for s in size],
             "mass_kg": round(float(mass if mass else max(0.02, min(1.5, BOX_DENSITY * float(np.prod(size))))), 3),
@@ -510,7 +750,10 @@ def build_library(out_dir, sweethome3d=None, ycb=None, progress: bool = True) ->
     shutil.rmtree(sh3d_extract, ignore_errors=True)
     if sweethome3d is not None:
         _import_surfaces(Path(sweethome3d), tmp)
-    (tmp / INDEX_FILE).write_text(json.dumps({"format": ASSETS_FORMAT, "assets": records}, indent=1) + "\n")
+    index = {"format": ASSETS_FORMAT, "assets": records}
+    if version > 1:  # a version 1 index stays byte-for-byte what it was before versions existed
+        index = {"format": ASSETS_FORMAT, "version": version, "assets": records}
+    (tmp / INDEX_FILE).write_text(json.dumps(index, indent=1) + "\n")
     summary = AssetLibrary(tmp).summary()
     if out.exists():
         shutil.rmtree(out)

@@ -30,6 +30,7 @@ from lgdkit.errors import DataFormatError, InputError
 ASSETS_FORMAT = "lgdkit-assets-1"
 INDEX_FILE = "assets.json"
 SPLITS = ("base", "new")
+LIBRARY_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,11 @@ class AssetLibrary:
         doc = read_json(index, "asset index")
         if not isinstance(doc, dict) or doc.get("format") != ASSETS_FORMAT or not isinstance(doc.get("assets"), list):
             raise DataFormatError(f"{index} is not an lgdkit asset index (format {ASSETS_FORMAT!r} expected).")
+        # The library version (lgdkit data assets build --library-version): absent in a version-1 index.
+        self.version = doc.get("version", 1)
+        if self.version not in LIBRARY_VERSIONS:
+            raise DataFormatError(f"{index}: library version {self.version!r} is not one of "
+                                  f"{', '.join(map(str, LIBRARY_VERSIONS))} (a newer lgdkit built it?).")
         self.assets: list[Asset] = []
         seen: set[str] = set()
         for k, rec in enumerate(doc["assets"]):
@@ -135,7 +141,24 @@ class AssetLibrary:
         for path in (a.visual, a.collision, a.texture):
             if not path.is_file():
                 raise DataFormatError(f"asset {aid!r} is incomplete: {path} is missing (rebuild the library).")
+            if path.stat().st_size == 0:
+                raise DataFormatError(f"asset {aid!r} is corrupt: {path} is empty (rebuild the library).")
         return a
+
+    def verify(self) -> None:
+        """Read every asset's files through (what ``lgdkit data assets check`` does; the generator only checks
+        that they exist): each OBJ must hold vertices and faces whose indices are in range, each texture
+        must decode. A bad file is one ``DataFormatError`` naming the asset and the file."""
+        import cv2
+
+        for a in self.assets:
+            for path in (a.visual, a.collision):
+                problem = _obj_problem(path)
+                if problem:
+                    raise DataFormatError(f"asset {a.id!r} is corrupt: {path} {problem} (rebuild the library).")
+            if cv2.imread(str(a.texture), cv2.IMREAD_UNCHANGED) is None:
+                raise DataFormatError(f"asset {a.id!r} is corrupt: {a.texture} is not a readable image "
+                                      "(rebuild the library).")
 
     def summary(self) -> dict:
         """Counts per split and source, and the licences: what ``lgdkit data assets check`` prints."""
@@ -145,9 +168,33 @@ class AssetLibrary:
         for a in self.assets:
             per_source[a.source] = per_source.get(a.source, 0) + 1
             licences[a.source] = sorted({*licences.get(a.source, []), a.licence})
-        return {"root": str(self.root), "assets": len(self.assets), "categories": len(self.categories),
+        return {"root": str(self.root), "version": self.version, "assets": len(self.assets),
+                "categories": len(self.categories),
                 "categories_per_split": {s: len(v) for s, v in cats.items()}, "category_names": cats,
                 "assets_per_source": per_source, "licences": licences, "surfaces": len(self.surfaces)}
+
+
+def _obj_problem(path: Path) -> str:
+    """What is wrong with an OBJ file ("" when it has vertices and in-range faces)."""
+    n_v, n_f, top = 0, 0, 0
+    try:
+        with open(path, errors="replace") as f:
+            for line in f:
+                if line.startswith("v "):
+                    n_v += 1
+                elif line.startswith("f "):
+                    n_f += 1
+                    for c in line.split()[1:]:
+                        top = max(top, int(c.split("/", 1)[0]))
+    except ValueError:
+        return "has a malformed face line"
+    except OSError as e:
+        return f"cannot be read ({e})"
+    if not n_v or not n_f:
+        return "has no vertices or no faces"
+    if top > n_v:
+        return f"has a face index {top} beyond its {n_v} vertices"
+    return ""
 
 
 @lru_cache(maxsize=4)

@@ -58,3 +58,10 @@ def test_realism_refuses_datasets_without_scenes(tmp_path):
     (tmp_path / "pcd0100r.png").write_bytes(b"")
     with pytest.raises(InputError, match="native datasets"):
         realism(tmp_path, show_progress=False)
+
+
+def test_every_mapped_class_is_an_imagenet_class():
+    from lgdkit.data.realism import IMAGENET_CLASSES, imagenet_class_names
+
+    names = set(imagenet_class_names())
+    assert not [(k, c) for k, v in IMAGENET_CLASSES.items() for c in v if c not in names]

@@ -63,9 +63,15 @@ model#5=/scopia/bowl/bowl.obj
 width#5=40
 depth#5=40
 height#5=20
+id#6=Test#ruler
+name#6=Ruler
+model#6=/blendswap-cc-0/ruler/ruler.obj
+width#6=31.2
+depth#6=3.4
+height#6=0.17
 """
 # Version-2 items of the fixture catalogue (their real catalogue model paths) and their folders in the zip.
-V2_MODELS = ("blendswap-cc-0/teddyBear/teddyBear.obj", "scopia/bowl/bowl.obj")
+V2_MODELS = ("blendswap-cc-0/teddyBear/teddyBear.obj", "scopia/bowl/bowl.obj", "blendswap-cc-0/ruler/ruler.obj")
 CUBE = "\n".join(f"v {x} {y} {z}" for x in (-.03, .03) for y in (-.02, .02) for z in (0, .05)) + """
 f 1 2 4 3
 f 5 7 8 6
@@ -315,7 +321,9 @@ def test_v2_imports_the_new_items_at_real_size_and_keeps_every_v1_record(library
         assert by_id[rec["id"]] == rec, f"version 2 changed the version-1 record {rec['id']}"
     new = {a["id"]: a for a in v2["assets"] if a["id"] not in {r["id"] for r in v1["assets"]}}
     by_cat = {a["category"]: a for a in new.values()}
-    assert set(by_cat) == {"teddy_bear", "bowl", "domino", "mug", "lemon"}
+    assert set(by_cat) == {"teddy_bear", "bowl", "ruler", "domino", "mug", "lemon"}
+    # a 25 cm ruler whose catalogue model is a 1.7 mm sheet keeps the thinnest real thickness, 3 mm
+    assert np.allclose(by_cat["ruler"]["size_m"], (0.25, 0.034 * 0.25 / 0.312, 0.003), atol=1e-3)
     teddy = by_cat["teddy_bear"]
     # the catalogue's 33.1 x 21.8 x 32.2 cm display model, scaled uniformly to a 25 cm teddy bear
     assert np.allclose(teddy["size_m"], np.array([33.1, 21.8, 32.2]) * 0.25 / 33.1, atol=1e-3)
@@ -435,3 +443,12 @@ def test_reuse_collisions_takes_the_convex_parts_of_an_identical_visual_mesh(lib
     assert (tmp_path / "new" / "meshes" / stapler["id"] / "collision.obj").read_text() == marked
     with pytest.raises(InputError, match="not an asset library"):
         build_library(tmp_path / "x", ycb=ycb, reuse_collisions=tmp_path, progress=False)
+
+
+def test_an_item_of_impossible_size_is_refused_before_vhacd(tmp_path, monkeypatch):
+    from lgdkit.scene import asset_import as ai
+
+    _, rs = _v2_sources(tmp_path)
+    monkeypatch.setitem(ai.ROBOSUITE_ITEMS, "lemon", ("lemon", "lemon", 0.001, 0.1))
+    with pytest.raises(DataFormatError, match="robosuite item 'lemon' would be"):
+        ai.build_library(tmp_path / "out", robosuite=rs, version=2, progress=False)

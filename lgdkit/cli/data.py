@@ -92,7 +92,7 @@ def register(sub, verb: str, help_text: str) -> None:
                     help="unpacked robosuite wheel or its models/assets/objects folder (library version 2)")
     ab.add_argument("--library-version", type=int, default=1, choices=(1, 2), metavar="{1,2}",
                     help="which item tables to import: 1 (default) is the library the default model was "
-                         "trained on, 2 adds about 70 more household items and the pybullet_data and robosuite "
+                         "trained on, 2 adds 72 more household items and the pybullet_data and robosuite "
                          "sources (docs/formats.md, 'Asset libraries')")
     ab.add_argument("--reuse-collisions", metavar="LIBRARY", default=None,
                     help="an existing asset library: meshes byte-identical to one of its own take its collision "

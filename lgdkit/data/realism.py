@@ -44,6 +44,18 @@ IMAGENET_CLASSES: dict[str, tuple[str, ...]] = {
     "soap_bottle": ("soap dispenser", "lotion"), "pill_bottle": ("pill bottle",), "strawberry": ("strawberry",),
     "paddle": ("racket", "paddle"), "glasses": ("sunglasses",), "kettle": ("coffeepot",),
     "coffee_press": ("coffeepot",), "tape_measure": ("ruler measuring stick",),
+    # categories of asset library version 2 (docs/formats.md, "Asset libraries")
+    "toaster": ("toaster",), "vase": ("vase",), "padlock": ("combination lock", "padlock"),
+    "ruler": ("ruler measuring stick",), "radio": ("radio",), "shoe": ("slip-on shoe", "sandal", "clogs"),
+    "slippers": ("slip-on shoe", "sandal", "clogs"), "hat": ("cowboy hat", "sombrero"),
+    "helmet": ("crash helmet", "football helmet"), "xylophone": ("marimba xylophone",),
+    "projector": ("projector",), "fan": ("electric fan",), "apples": ("Granny Smith apple",),
+    "lemon": ("lemon",), "saucepan": ("Dutch oven", "frying pan", "Crock Pot"), "sandwich_maker": ("waffle iron",),
+    "paper_towel": ("paper towel",), "jigsaw_puzzle": ("jigsaw puzzle",), "serving_spoon": ("ladle", "wooden spoon"),
+    "skimmer": ("ladle", "spatula"), "tray": ("tray",), "socks": ("sock",), "glove": ("mitten",),
+    "toy_chicken": ("hen",), "toy_cat": ("tabby cat", "Persian cat", "Siamese cat"),
+    "toy_rabbit": ("cottontail rabbit", "Angora rabbit", "hare"), "cereal_box": ("cardboard box / carton",
+                                                                                   "product packet / packaging"),
 }
 CROP_PX = 224
 MARGIN = 0.15

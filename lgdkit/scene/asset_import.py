@@ -40,6 +40,8 @@ from lgdkit.scene.assets import ASSETS_FORMAT, INDEX_FILE, LIBRARY_VERSIONS
 log = logging.getLogger(__name__)
 
 MAX_SIZE_M = 0.27
+# The thinnest side a rescaled (version 2) item keeps: a ruler or a card drawn as a 1 mm sheet is 3 mm.
+MIN_THICKNESS_M = 0.003
 # Density for objects whose source gives no mass (kg / m^3 of the bounding box, a light household item).
 BOX_DENSITY = 250.0
 ATLAS_CELL_PX = 16
@@ -176,6 +178,15 @@ SH3D_ITEMS_V2 = {
     "scopia/spiceTower/spiceTower.obj": ("spice_rack", "spice rack", 0.25),
     "scopia/steak/steak.obj": ("steak", "steak", 0.2),
     "scopia/toaster/toaster.obj": ("toaster", "toaster", 0.27),
+    # animal models as figurines, like version 1's toy deer
+    "blendswap-cc-0/chicken/chicken.obj": ("toy_chicken", "toy chicken", 0.2),
+    "scopia/cat/cat.obj": ("toy_cat", "toy cat", 0.2),
+    "scopia/rabbit/rabbit.obj": ("toy_rabbit", "toy rabbit", 0.2),
+    "blendswap-cc-by/luckyBamboo/luckyBamboo.obj": ("plant", "potted plant", 0.25),
+    "blendswap-cc-by/chessboard/chessboard.obj": ("chessboard", "chessboard", 0.27),
+    "scopia/chaussette/chaussette.obj": ("socks", "socks", 0.25),
+    "scopia/meuleuse-electrique/meuleuse-electrique.obj": ("angle_grinder", "angle grinder", 0.27),
+    "scopia/playstation4/playstation4.obj": ("game_console", "game console", 0.27),
 }
 
 # Version 2: pybullet_data (shipped in the pybullet wheel) file -> (category, noun, real longest side m,
@@ -666,8 +677,8 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
             w = mesh.v @ R.T
             ext = np.maximum(w.max(0) - w.min(0), 1e-9)
             size = np.array([float(it["width"]), float(it["depth"]), float(it["height"])]) / 100.0
-            if longest is not None:  # version 2: the catalogue's proportions at the real size
-                size = size * (longest / size.max())
+            if longest is not None:  # version 2: the catalogue's proportions at the real size, no sheet
+                size = np.maximum(size * (longest / size.max()), MIN_THICKNESS_M)  # thinner than a real one
             T = _normalise(mesh.v, R, size / ext)
             aid = _safe_id(f"sh3d_{cat_file.stem}_{it['name']}")
             lic_short = "CC0-1.0" if "CC-0" in cat_file.stem or "Zero" in licence[:300] else "CC-BY-3.0"
@@ -732,12 +743,15 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
         mdir = tmp / "meshes" / aid
         mdir.mkdir()
         v, color = write_visual(mesh, T, mdir, flat_rgb=flat)
+        size = v.max(0) - v.min(0)
+        if not all(0.002 < x < 1.0 for x in size):  # what AssetLibrary would refuse, said before V-HACD runs
+            raise DataFormatError(f"{source} item {name!r} would be {np.round(size, 4).tolist()} m: each side must "
+                                  "be between 2 mm and 1 m (fix its size in the item table).")
         cached = cache.get(_file_sha256(mdir / "visual.obj")) if cache and given is None else None
         if cached is not None:
             shutil.copyfile(cached, mdir / "collision.obj")
         else:
             _write_collision(mdir / "visual.obj", mdir / "collision.obj", given, T)
-        size = v.max(0) - v.min(0)
         records.append({
             "id": aid, "category": category, "noun": noun_of(category, noun), "split": category_split_of(category),
             "name": name, "source": source, "licence": lic_short, "licence_file": f"LICENSES/{lic_name}.txt",

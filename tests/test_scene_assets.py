@@ -452,3 +452,23 @@ def test_an_item_of_impossible_size_is_refused_before_vhacd(tmp_path, monkeypatc
     monkeypatch.setitem(ai.ROBOSUITE_ITEMS, "lemon", ("lemon", "lemon", 0.001, 0.1))
     with pytest.raises(DataFormatError, match="robosuite item 'lemon' would be"):
         ai.build_library(tmp_path / "out", robosuite=rs, version=2, progress=False)
+
+
+def test_a_malformed_obj_line_is_one_line_from_the_reader_and_from_check(library, tmp_path, capsys):
+    import shutil
+
+    from lgdkit.cli import main
+    from lgdkit.scene.asset_import import ObjMesh
+
+    obj = tmp_path / "m.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 x 0\nf 1 2 3\n")
+    with pytest.raises(DataFormatError, match="malformed 'v' line 3"):
+        ObjMesh(obj)
+    bad = tmp_path / "bad"
+    shutil.copytree(library, bad)
+    aid = json.loads((bad / "assets.json").read_text())["assets"][0]["id"]
+    collision = bad / "meshes" / aid / "collision.obj"
+    collision.write_text(collision.read_text() + "f 1 two 3\n")
+    assert main(["data", "assets", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is corrupt" in err[0] and aid in err[0] and "malformed 'f' line" in err[0]

@@ -235,32 +235,35 @@ class ObjMesh:
             lines = path.read_text(errors="replace").splitlines()
         except OSError as e:
             raise DataFormatError(f"cannot read mesh {path} ({e}).") from None
-        for line in lines:
+        for n, line in enumerate(lines, 1):
             parts = line.split()
             if not parts:
                 continue
             tag = parts[0]
-            if tag == "v":
-                v.append([float(x) for x in parts[1:4]])
-            elif tag == "vt":
-                vt.append([float(x) for x in (parts[1:3] + ["0"])[:2]])
-            elif tag == "usemtl":
-                current = parts[1] if len(parts) > 1 else ""
-            elif tag == "mtllib":
-                mats.update(_read_mtl(path.parent / " ".join(parts[1:])))
-            elif tag == "f":
-                corners = []
-                for c in parts[1:]:
-                    idx = c.split("/")
-                    vi = int(idx[0])
-                    ti = int(idx[1]) if len(idx) > 1 and idx[1] else 0
-                    corners.append((vi - 1 if vi > 0 else len(v) + vi,
-                                    (ti - 1 if ti > 0 else len(vt) + ti) if ti else -1))
-                for k in range(1, len(corners) - 1):
-                    tri = (corners[0], corners[k], corners[k + 1])
-                    tris.append([c[0] for c in tri])
-                    tri_uv.append([c[1] for c in tri])
-                    tri_mat.append(current)
+            try:
+                if tag == "v":
+                    v.append([float(x) for x in parts[1:4]])
+                elif tag == "vt":
+                    vt.append([float(x) for x in (parts[1:3] + ["0"])[:2]])
+                elif tag == "usemtl":
+                    current = parts[1] if len(parts) > 1 else ""
+                elif tag == "mtllib":
+                    mats.update(_read_mtl(path.parent / " ".join(parts[1:])))
+                elif tag == "f":
+                    corners = []
+                    for c in parts[1:]:
+                        idx = c.split("/")
+                        vi = int(idx[0])
+                        ti = int(idx[1]) if len(idx) > 1 and idx[1] else 0
+                        corners.append((vi - 1 if vi > 0 else len(v) + vi,
+                                        (ti - 1 if ti > 0 else len(vt) + ti) if ti else -1))
+                    for k in range(1, len(corners) - 1):
+                        tri = (corners[0], corners[k], corners[k + 1])
+                        tris.append([c[0] for c in tri])
+                        tri_uv.append([c[1] for c in tri])
+                        tri_mat.append(current)
+            except ValueError:
+                raise DataFormatError(f"mesh {path} has a malformed {tag!r} line {n}.") from None
         if not tris:
             raise DataFormatError(f"mesh {path} has no faces.")
         self.v = np.asarray(v, np.float64)

@@ -151,11 +151,15 @@ class AssetLibrary:
         must decode. A bad file is one ``DataFormatError`` naming the asset and the file."""
         import cv2
 
+        from lgdkit.scene.asset_import import ObjMesh  # the importer's OBJ reader and its checks
+
         for a in self.assets:
             for path in (a.visual, a.collision):
-                problem = _obj_problem(path)
-                if problem:
-                    raise DataFormatError(f"asset {a.id!r} is corrupt: {path} {problem} (rebuild the library).")
+                try:
+                    ObjMesh(path)
+                except DataFormatError as e:
+                    raise DataFormatError(f"asset {a.id!r} is corrupt: {str(e).rstrip('.')} "
+                                          "(rebuild the library).") from None
             if cv2.imread(str(a.texture), cv2.IMREAD_UNCHANGED) is None:
                 raise DataFormatError(f"asset {a.id!r} is corrupt: {a.texture} is not a readable image "
                                       "(rebuild the library).")
@@ -172,29 +176,6 @@ class AssetLibrary:
                 "categories": len(self.categories),
                 "categories_per_split": {s: len(v) for s, v in cats.items()}, "category_names": cats,
                 "assets_per_source": per_source, "licences": licences, "surfaces": len(self.surfaces)}
-
-
-def _obj_problem(path: Path) -> str:
-    """What is wrong with an OBJ file ("" when it has vertices and in-range faces)."""
-    n_v, n_f, top = 0, 0, 0
-    try:
-        with open(path, errors="replace") as f:
-            for line in f:
-                if line.startswith("v "):
-                    n_v += 1
-                elif line.startswith("f "):
-                    n_f += 1
-                    for c in line.split()[1:]:
-                        top = max(top, int(c.split("/", 1)[0]))
-    except ValueError:
-        return "has a malformed face line"
-    except OSError as e:
-        return f"cannot be read ({e})"
-    if not n_v or not n_f:
-        return "has no vertices or no faces"
-    if top > n_v:
-        return f"has a face index {top} beyond its {n_v} vertices"
-    return ""
 
 
 @lru_cache(maxsize=4)

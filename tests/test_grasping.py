@@ -10,6 +10,7 @@ from lgdkit.errors import InputError, ModelFileError, NotAvailableError
 from lgdkit.grasping import (
     GRASP_DEPTH_M,
     OracleDetector,
+    TrialResult,
     Truth,
     flipped,
     grasp_pose_from_rect,
@@ -18,6 +19,7 @@ from lgdkit.grasping import (
     run_trial,
     run_trials,
     sample_trial_scene,
+    summarize,
 )
 from lgdkit.scene.camera import intrinsics, look_at, project
 
@@ -287,3 +289,16 @@ def test_one_trial_with_the_embedded_default_model():
     res = run_trials("grasp the red mug", scene="single", seed=0, detector="model", model="default")
     assert len(res) == 1 and res[0].prompt == "grasp the red mug"
     assert res[0].success or res[0].failure  # a verdict either way, judged by the simulator
+
+
+def test_summary_lists_each_failed_trial_with_the_loops_sentence():
+    ok = TrialResult(0, 0, "single", "grasp the mug", "red mug", True, "red mug", None)
+    blocked = TrialResult(1, 0, "single", "grasp the pen holder", "black pen_holder", False, None, "execution",
+                          reason="The arm ended 0.104 rad from its target (blocked or overloaded?).")
+    unjudged = TrialResult(2, 0, "single", "grasp the cup", "", None, None, None, reason="holding something")
+    s = summarize([ok, blocked, unjudged])
+    assert [t["trial"] for t in s["failed_trials"]] == [1, 2]
+    assert s["failed_trials"][0] == {"trial": 1, "prompt": "grasp the pen holder", "target": "black pen_holder",
+                                     "failure": "execution", "lifted": None,
+                                     "reason": "The arm ended 0.104 rad from its target (blocked or overloaded?)."}
+    assert s["failures"] == {"execution": 1} and s["unjudged"] == 1

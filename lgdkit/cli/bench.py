@@ -54,7 +54,8 @@ def register(sub, verb: str, help_text: str) -> None:
     sim.add_argument("--samples", type=int, default=None, help="grasp samples per detection (K; default: the model's)")
     sim.add_argument("--assets", default=None, metavar="DIR",
                      help="an asset library (lgdkit data assets build): real objects join the scenes")
-    sim.add_argument("--json", action="store_true", help="print the table as one JSON object")
+    sim.add_argument("--json", action="store_true",
+                     help="print the table as one JSON object, with each failed trial (prompt, target, why)")
     sim.set_defaults(func=run_sim)
 
 
@@ -152,4 +153,6 @@ def run_sim(args) -> int:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(row["failures"].items())) or "none"
         print(f"  {row['detector']:8s} {row['scene']:9s} {row['success_rate']:7.2f} {row['wrong_object_rate']:9.2f} "
               f"{row['mean_trial_s']:7.1f}  {fails}")
+    if any(row.get("failed_trials") for row in r["rows"]):
+        print("  each failed trial (prompt, target, why): --json")
     return 0

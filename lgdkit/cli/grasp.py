@@ -53,7 +53,7 @@ def run(args) -> int:
         if r.success is None:
             verdict = f"not judged: {r.reason}"
         else:
-            verdict = "success" if r.success else f"failure: {r.failure}"
+            verdict = "success" if r.success else f"failure: {r.failure}{' (' + r.reason + ')' if r.reason else ''}"
         t = r.timings
         target = f" (target {r.target})" if r.target else ""
         clock = f", {t['sim']:.1f} s simulated" if "sim" in t else ""

@@ -144,7 +144,8 @@ class TrialResult:
     timings: dict = field(default_factory=dict)
     """Seconds: setup (scene + first observation), detect, plan, execute, total (wall); sim (simulated)."""
     reason: str | None = None
-    """Why the verdict is what it is, where the simulator's ground truth did not give it."""
+    """Why the verdict is what it is, where the simulator's ground truth did not give it, or the grasp loop's
+    sentence for its failure (``unreachable``, ``execution``, ...: ``PickResult.error``)."""
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -167,6 +168,9 @@ def summarize(results: list[TrialResult]) -> dict:
            "mean_trial_s": round(float(np.mean([r.timings.get("total", 0.0) for r in results])), 3)}
     if len(judged) < n:
         out["unjudged"] = n - len(judged)  # success None: the backend could not tell (success_rate is over the rest)
+    # every trial that did not succeed, so a benchmark's failures can be looked at (and rerun: trial + seed)
+    out["failed_trials"] = [{"trial": r.trial, "prompt": r.prompt, "target": r.target, "failure": r.failure,
+                             "lifted": r.lifted, "reason": r.reason} for r in results if r.success is not True]
     return out
 
 
@@ -342,7 +346,7 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
                   table_z_m=robot.table_z_base_m(), observation=obs, on_stage=on_stage)
     result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, picked.failure,
                          T_base_camera_source=picked.T_base_camera_source,
-                         timings={"setup": setup_s, **picked.timings})
+                         timings={"setup": setup_s, **picked.timings}, reason=picked.error)
     if picked.pose is not None:
         result.grasp = [round(float(v), 3) for v in picked.pose.rect]
     if picked.failure is None:
@@ -488,9 +492,10 @@ def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors
     ``assets``: an asset library folder whose real objects join the scenes.
 
     Returns ``{"trials", "seed", "profile", "gripper", "T_base_camera_source", "rows": [{"detector",
-    "scene", "trials", "success_rate", "wrong_object_rate", "mean_trial_s", "failures"} | {"detector",
-    "scene", "error"}]}``; a detector that cannot run (no model yet) gets an ``error`` row instead of
-    stopping the benchmark.
+    "scene", "trials", "success_rate", "wrong_object_rate", "mean_trial_s", "failures", "failed_trials"} |
+    {"detector", "scene", "error"}]}`` (``failed_trials``: {"trial", "prompt", "target", "failure", "lifted",
+    "reason"} of each trial that did not succeed); a detector that cannot run (no model yet) gets an
+    ``error`` row instead of stopping the benchmark.
     """
     if profile is None:
         profile = FIXED_CAMERA_PROFILE if calib is not None else "iiwa_2f85_sim"

@@ -530,6 +530,33 @@ def check_outputs(grasps, attention, samples: int, hw: tuple, source: str) -> tu
     return g, a
 
 
+def original_pixels(grasps: Tensor, scale: float, pad_x: float, pad_y: float, H: int, W: int) -> Tensor:
+    """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox); ``scale``,
+    ``pad_x``, ``pad_y`` are the letterbox's (``lgdkit.model.letterbox.letterbox``).
+
+    A centre the sampler put on the grey padding is moved onto the image's nearest edge pixel, so every
+    grasp's centre lies inside the H x W image (on a 20000 x 20 image the picture is one model pixel high
+    and nearly every centre would otherwise land thousands of pixels off it). Shared by ``LGDCore`` and the
+    AOTInductor export's Python side (``lgdkit.export_pt2``)."""
+    out = grasps.clone()
+    out[..., 0] = ((grasps[..., 0] - pad_x) / scale).clamp(0.0, float(W - 1))
+    out[..., 1] = ((grasps[..., 1] - pad_y) / scale).clamp(0.0, float(H - 1))
+    out[..., 2] = grasps[..., 2] / scale
+    out[..., 3] = grasps[..., 3] / scale
+    return out
+
+
+def attention_map(attn: Tensor, grid: int, S: int, H: int, W: int) -> Tensor:
+    """Patch attention [N = grid²] of an S x S letterboxed input -> [H, W] over the original image, scaled to
+    [0, 1]."""
+    a = attn.reshape(1, 1, grid, grid)
+    a = F.interpolate(a, size=[S, S], mode="bilinear", align_corners=False)
+    _, nh, nw, px, py = letterbox_fit(H, W, S)
+    a = a[:, :, py:py + nh, px:px + nw]
+    a = F.interpolate(a, size=[H, W], mode="bilinear", align_corners=False)[0, 0]
+    return a / a.max().clamp(min=1e-12)
+
+
 class LGDCore(nn.Module):
     """The scriptable inference path: pre-processing, encoders, fusion, sampler, ranking, post-processing."""
 
@@ -558,27 +585,12 @@ class LGDCore(nn.Module):
         return letterbox(image, self.S)
 
     def to_original(self, grasps: Tensor, scale: float, pad_x: float, pad_y: float, H: int, W: int) -> Tensor:
-        """Model-input pixel grasps [..., 5+] -> original-image pixels (θ unchanged by a letterbox).
-
-        A centre the sampler put on the grey padding is moved onto the image's nearest edge pixel, so every
-        grasp's centre lies inside the H x W image (on a 20000 x 20 image the picture is one model pixel high
-        and nearly every centre would otherwise land thousands of pixels off it)."""
-        out = grasps.clone()
-        out[..., 0] = ((grasps[..., 0] - pad_x) / scale).clamp(0.0, float(W - 1))
-        out[..., 1] = ((grasps[..., 1] - pad_y) / scale).clamp(0.0, float(H - 1))
-        out[..., 2] = grasps[..., 2] / scale
-        out[..., 3] = grasps[..., 3] / scale
-        return out
+        """Model-input pixel grasps [..., 5+] -> original-image pixels (:func:`original_pixels`)."""
+        return original_pixels(grasps, scale, pad_x, pad_y, H, W)
 
     def attention_image(self, attn: Tensor, H: int, W: int) -> Tensor:
-        """Patch attention [N] -> [H, W] over the original image, scaled to [0, 1]."""
-        g = self.head.grid
-        a = attn.reshape(1, 1, g, g)
-        a = F.interpolate(a, size=[self.S, self.S], mode="bilinear", align_corners=False)
-        _, nh, nw, px, py = letterbox_fit(H, W, self.S)
-        a = a[:, :, py:py + nh, px:px + nw]
-        a = F.interpolate(a, size=[H, W], mode="bilinear", align_corners=False)[0, 0]
-        return a / a.max().clamp(min=1e-12)
+        """Patch attention [N] -> [H, W] over the original image, scaled to [0, 1] (:func:`attention_map`)."""
+        return attention_map(attn, self.head.grid, self.S, H, W)
 
     # ---- encoders ----
     @torch.jit.export
@@ -625,6 +637,33 @@ class LGDCore(nn.Module):
               ddpm: bool) -> Tuple[Tensor, Tensor]:
         tokens, mask = self.encode_prompt(prompt)
         return self.infer_tokens(image, tokens, mask, seed, steps, samples, ddpm)
+
+
+def check_prompt_window(tokenizer, prompt: str) -> None:
+    """InputError for a prompt ``tokenizer`` reads no word piece from (only control or zero-width
+    characters); a warning (logging) when it has more word pieces than the text encoder's window
+    (``max_len - 2``), which then sees only the first ones. Nothing for a tokenizer without word pieces."""
+    if not (hasattr(tokenizer, "wordpiece_ids") and hasattr(tokenizer, "max_len")):
+        return
+    keep = int(tokenizer.max_len) - 2
+    n = len(tokenizer.wordpiece_ids(prompt, keep + 1))
+    if n == 0:
+        from lgdkit.errors import InputError
+
+        raise InputError(f"the prompt {prompt!r} holds no word the text encoder can read (only spaces, "
+                         "control or zero-width characters).")
+    if n > keep:
+        log.warning("the prompt is longer than the text encoder's window of %d word pieces: it reads "
+                    "only %r...", keep, _window_text(tokenizer, prompt, keep))
+
+
+def _window_text(tokenizer, prompt: str, keep: int) -> str:
+    """The words of ``prompt`` the text encoder reads (its first ``keep`` word pieces), for the warning."""
+    words = prompt.split()
+    for k in range(len(words), 0, -1):
+        if len(tokenizer.wordpiece_ids(" ".join(words[:k]), keep + 1)) <= keep:
+            return " ".join(words[:k])
+    return ""
 
 
 def build_encoders(cfg: LGDConfig, text_weights: Optional[str] = None):
@@ -826,25 +865,6 @@ class LGD(nn.Module):
         InputError for a prompt the tokenizer reads no word piece from (only control or zero-width
         characters); a warning (logging) when it has more word pieces than the text encoder's window
         (``text_max_len``), which then sees only the first ones."""
-        tok = self.core.tokenizer
-        if hasattr(tok, "wordpiece_ids") and hasattr(tok, "max_len"):
-            keep = int(tok.max_len) - 2
-            n = len(tok.wordpiece_ids(prompt, keep + 1))
-            if n == 0:
-                from lgdkit.errors import InputError
-
-                raise InputError(f"the prompt {prompt!r} holds no word the text encoder can read (only spaces, "
-                                 "control or zero-width characters).")
-            if n > keep:
-                log.warning("the prompt is longer than the text encoder's window of %d word pieces: it reads "
-                            "only %r...", keep, self._window_text(prompt, keep))
+        check_prompt_window(self.core.tokenizer, prompt)
         tokens, mask = self.encode_prompts([prompt])
         return tokens, mask
-
-    def _window_text(self, prompt: str, keep: int) -> str:
-        """The words of ``prompt`` the text encoder reads (its first ``keep`` word pieces), for the warning."""
-        words = prompt.split()
-        for k in range(len(words), 0, -1):
-            if len(self.core.tokenizer.wordpiece_ids(" ".join(words[:k]), keep + 1)) <= keep:
-                return " ".join(words[:k])
-        return ""

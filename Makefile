@@ -6,7 +6,7 @@ PIP := $(PY) -m pip
 # torch first and pinned: on these machines 2.13.0 is a CPU wheel on disk; unpinned it pulls a multi-GB CUDA build.
 TORCH_PIN ?= torch==2.13.0
 
-.PHONY: demo test test-ray test-render lint venv default-model clean-venv runner
+.PHONY: demo test test-ray test-render test-aoti lint venv default-model clean-venv runner
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: venv lint
 test-ray: venv
 	$(PIP) install -q -e '.[dev,ray]'
 	$(VENV)/bin/pytest -q tests/test_engines.py
+
+# The AOTInductor export's compile test (`lgdkit export --format pt2` of the tiny preset: g++, a few minutes on two
+# cores); `make test` skips the `aoti` marker.
+test-aoti: venv
+	$(VENV)/bin/pytest -q -m aoti tests/test_export_pt2.py
 
 # The C++ runner (export/build/lgd_runner) against the venv's libtorch; `lgdkit bench latency` times it when built.
 runner: venv

@@ -10,9 +10,14 @@ def load_model(name_or_path: str = "default", device: str = "cpu", text_weights:
     """Load an LGD model: ``"default"`` (the embedded model) or a checkpoint directory.
 
     Returns an ``lgdkit.model.lgd.LGD`` ready for ``model.predict(image, prompt)``; a ``.ts`` path (a
-    TorchScript export) gives an ``lgdkit.export.ExportedPredictor`` with the same ``predict`` contract. This
-    is the one place that tells the two apart (``lgdkit.model.io`` loads checkpoints only).
+    TorchScript export) gives an ``lgdkit.export.ExportedPredictor`` and a ``.pt2`` path (``lgdkit export
+    --format pt2``) an ``lgdkit.export_pt2.Pt2Predictor``, with the same ``predict`` contract. This is the one
+    place that tells them apart (``lgdkit.model.io`` loads checkpoints only).
     """
+    if str(name_or_path).endswith(".pt2"):
+        from lgdkit.export_pt2 import Pt2Predictor
+
+        return Pt2Predictor(name_or_path)
     if str(name_or_path).endswith(".ts"):
         from lgdkit.export import ExportedPredictor
 

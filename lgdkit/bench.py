@@ -256,6 +256,64 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
     }
 
 
+EXPORT_SUFFIXES = (".ts", ".pt2")
+"""What ``bench_exports`` times: the files ``lgdkit.load_model`` opens as exports."""
+
+
+def bench_exports(paths, runs: int = 5, warmup: int = 1, threads: int | None = None,
+                  prompt: str = "grasp the red mug by its handle", image=None, show_progress: bool = True) -> dict:
+    """Latency of exports (``.ts`` TorchScript, ``.pt2`` AOTInductor), side by side in one run, through the
+    ``predict()`` that detect, eval and the robot loop call (``lgdkit.load_model(path)``): each with the prompt
+    encoded in every call (its ``prompt_cache`` cleared first) and cached, ``runs`` timed calls after
+    ``warmup`` untimed ones, round-robin (one call of each per round, so they share the machine's load) on
+    ``sample_image`` at the first export's image size, seed 0, the exports' own K and steps.
+    -> {"threads", "runs", "warmup", "image_size", "prompt", "load_average": [start, end] (1-min),
+    "exports": [{"model", "format", "precision", "samples", "steps", "artifact_mb", "prompt each call":
+    {"p50_ms", "p95_ms"}, "cached prompt": {...}}]}."""
+    import os
+
+    from lgdkit import load_model
+    from lgdkit.errors import InputError
+    from lgdkit.export import sample_image
+
+    paths = [str(p) for p in paths]
+    bad = [p for p in paths if not p.endswith(EXPORT_SUFFIXES)]
+    if not paths or bad:
+        raise InputError(f"bench latency of exports takes .ts / .pt2 files, not {', '.join(bad) or 'nothing'} "
+                         "(a checkpoint is benchmarked on its own: --model DIR).")
+    if runs < 1 or warmup < 0:
+        raise InputError(f"--runs must be at least 1 and --warmup at least 0 (got {runs}, {warmup}).")
+    if threads:
+        torch.set_num_threads(threads)
+    load_start = os.getloadavg()[0]
+    models = [load_model(p) for p in paths]
+    size = models[0].cfg.image_size
+    img = sample_image(size) if image is None else image
+    fns = {}
+    for i, m in enumerate(models):
+        m.predict(img, prompt)  # the prompt now cached
+        fns[(i, "prompt each call")] = lambda m=m: (m.prompt_cache.clear(), m.predict(img, prompt))
+        fns[(i, "cached prompt")] = lambda m=m: m.predict(img, prompt)
+    bar = _Progress(len(fns) * (runs + warmup), show_progress)
+    try:
+        bar.stage("exports, round-robin", len(fns) * (runs + warmup))
+        with torch.no_grad():
+            times = _interleaved(fns, runs, warmup, bar.tick)
+    finally:
+        bar.close()
+    rows = []
+    for i, (p, m) in enumerate(zip(paths, models)):
+        export = m.meta["export"]
+        rows.append({"model": p, "format": "pt2" if p.endswith(".pt2") else "ts",
+                     "precision": export.get("precision", "fp32"), "samples": m.cfg.samples, "steps": m.cfg.steps,
+                     "artifact_mb": round(Path(p).stat().st_size / 2**20, 1),
+                     "prompt each call": _p(times[(i, "prompt each call")]),
+                     "cached prompt": _p(times[(i, "cached prompt")])})
+    return {"threads": torch.get_num_threads(), "runs": runs, "warmup": warmup, "image_size": int(img.shape[0]),
+            "prompt": prompt, "load_average": [round(load_start, 2), round(os.getloadavg()[0], 2)],
+            "exports": rows}
+
+
 def bench_training(data: str, preset: str = "cpu", steps: int = 30, batch_size: int = 64,
                    threads: int | None = None, overrides: dict | None = None) -> dict:
     """Training throughput (samples/s) of ``preset`` on ``data`` (features cached first, not timed)."""

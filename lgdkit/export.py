@@ -193,7 +193,8 @@ def check_out_path(out) -> Path:
     if out.is_dir():
         raise InputError(f"--out {out} is a folder; give the artifact's file name, e.g. {out / 'lgd.ts'}.")
     if out.suffix != ".ts":
-        raise InputError(f"--out {out}: an export is a TorchScript file ending in .ts.")
+        hint = " (an AOTInductor package: --format pt2)" if out.suffix == ".pt2" else ""
+        raise InputError(f"--out {out}: an export is a TorchScript file ending in .ts{hint}.")
     parent = next((p for p in [out.parent, *out.parent.parents] if p.exists()), None)
     if parent is not None and not parent.is_dir():
         raise InputError(f"--out {out}: {parent} is a file, not a folder.")
@@ -205,11 +206,12 @@ def _tmp_prefix(out: Path) -> str:
 
 
 def sweep_stale_tmp(out: Path) -> list[Path]:
-    """Remove the temporary files that killed exports to ``out`` left beside it (``.<name>.<pid>.*.tmp``
+    """Remove the temporary files that killed exports to ``out`` left beside it (``.<name>.<pid>.*.tmp``, a pt2
+    export's ``.tmp.pt2``
     whose process no longer runs); returns them. A SIGKILL cannot be caught, so this is how they go."""
     import re
 
-    pattern = re.compile(re.escape(f".{out.name}.") + r"(\d+)\.[^/]*\.tmp$")
+    pattern = re.compile(re.escape(f".{out.name}.") + r"(\d+)\.[^/]*\.tmp(\.pt2)?$")
     removed = []
     try:
         entries = list(out.parent.iterdir())

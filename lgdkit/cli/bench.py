@@ -11,7 +11,9 @@ def register(sub, verb: str, help_text: str) -> None:
     lat = kinds.add_parser("latency", help="eager vs TorchScript, DDIM (vs DDPM-1000 with --ddpm), per-stage split, "
                                            "stream FPS", description="Latency of one query, measured on this machine: "
                            "eager vs TorchScript, the per-stage split, stream FPS; DDPM-1000 with --ddpm.")
-    lat.add_argument("--model", default="default", help="'default' (embedded model) or a checkpoint directory")
+    lat.add_argument("--model", default="default",
+                     help="'default' (embedded model) or a checkpoint directory; or export files (.ts, .pt2), "
+                          "comma-separated, timed side by side through predict() (prompt each call and cached)")
     lat.add_argument("--runs", type=int, default=5, help="timed calls per figure (default 5)")
     lat.add_argument("--warmup", type=int, default=1, help="untimed calls before each figure (default 1)")
     lat.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
@@ -70,9 +72,12 @@ def _ints(text: str, flag: str) -> tuple:
 def run_latency(args) -> int:
     from pathlib import Path
 
-    from lgdkit.bench import bench_latency
+    from lgdkit.bench import EXPORT_SUFFIXES, bench_latency
     from lgdkit.errors import InputError
 
+    models = [m.strip() for m in args.model.split(",") if m.strip()]
+    if any(m.endswith(EXPORT_SUFFIXES) for m in models):
+        return run_latency_exports(args, models)
     runner = {"auto": "auto", "none": None}.get(args.runner, args.runner)
     if runner not in ("auto", None) and not Path(runner).is_file():
         raise InputError(f"--runner {runner} is not a file: give the built lgd_runner (make runner), auto or none.")
@@ -115,6 +120,24 @@ def run_latency(args) -> int:
             print(f"  {'':46s}{v['precision']:9s} {v['samples']:3d} {v['threads']:6d}   {v['prompt']:17s} "
                   f"{v['p50_ms']:6.1f} {v['p95_ms']:6.1f}")
     print(f"  stream {r['stream_fps']} FPS with a fixed prompt; artifact {r['artifact_mb']} MB")
+    return 0
+
+
+def run_latency_exports(args, paths: list) -> int:
+    from lgdkit.bench import bench_exports
+
+    r = bench_exports(paths, runs=args.runs, warmup=args.warmup, threads=args.threads, show_progress=not args.quiet)
+    if args.json:
+        print_json(r)
+        return 0
+    print(f"latency of exports through predict() on this machine ({r['threads']} threads, {r['image_size']} px, "
+          f"{r['runs']} runs after {r['warmup']} warm-up calls, round-robin; load average {r['load_average'][0]} "
+          f"-> {r['load_average'][1]}):")
+    print(f"  {'export':40s} format precision   K steps  each call p50 / p95   cached p50 / p95 (ms)")
+    for v in r["exports"]:
+        e, c = v["prompt each call"], v["cached prompt"]
+        print(f"  {v['model'][-40:]:40s} {v['format']:6s} {v['precision']:9s} {v['samples']:3d} {v['steps']:5d}  "
+              f"{e['p50_ms']:8.1f} / {e['p95_ms']:6.1f}   {c['p50_ms']:8.1f} / {c['p95_ms']:6.1f}")
     return 0
 
 

@@ -84,7 +84,8 @@ def resolve_model_dir(name_or_path) -> Path:
     if not p.exists():
         raise ModelFileError(f"model '{name_or_path}' not found: pass 'default' or a checkpoint directory.")
     if p.is_file():
-        export = " (a TorchScript export is opened by lgdkit.load_model)" if p.suffix == ".ts" else ""
+        kind = {".ts": "a TorchScript export", ".pt2": "a pt2 (AOTInductor) export"}.get(p.suffix)
+        export = f" ({kind} is opened by lgdkit.load_model)" if kind else ""
         raise ModelFileError(f"{p} is a file: a checkpoint is a directory with config.json and "
                              f"model.safetensors{export}.")
     return p

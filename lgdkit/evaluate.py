@@ -260,7 +260,7 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
         model.core = with_precision(model.core, precision)
     if per_query and empty_prompt:
         raise InputError("--empty-prompt is an ablation of the batched evaluation: it does not run query by query "
-                         "(--per-query, or a .ts export).")
+                         "(--per-query, or a .ts / .pt2 export).")
     reader = open_dataset(data, format)
     if limit:
         reader = Subset(reader, range(min(limit, len(reader))))

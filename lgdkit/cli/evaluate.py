@@ -14,7 +14,7 @@ succeeds: the ranking's headroom), failures {wrong_object, no_object, angle, pla
 failed, fractions of all samples: success + failures = 1), per_source {source: {n, success, any_of_k}} (top-1
 and any-of-K success per public dataset a sample came from, from a prompts.json sidecar; {} when no sample
 names one), steps, samples, sampler, ms_per_query, per_query (the queries ran one at a time through the model's
-predict(): --per-query, or a .ts export, whose K, steps and sampler are the ones it was exported with),
+predict(): --per-query, or a .ts / .pt2 export, whose K, steps and sampler are the ones it was exported with),
 precision (--precision: the arithmetic of `lgdkit export --precision`: its Linear layers, and in bf16 the
 vision convolutions, whose features are cached apart).
 
@@ -52,7 +52,8 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="combine the records of all N shards into the figures of one run (no model is run)")
     p.add_argument("--per-query", action="store_true",
                    help="run each query through the model's predict(), one at a time (what detect and the robot "
-                        "loop run; always so for a .ts export): compare an export with its eager model this way")
+                        "loop run; always so for a .ts or .pt2 export): compare an export with its eager model "
+                        "this way")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "int8"],
                    help="evaluate a checkpoint with the arithmetic of `lgdkit export --precision` (default fp32)")
     p.add_argument("--json", action="store_true", help="one JSON object")

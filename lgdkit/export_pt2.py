@@ -170,8 +170,8 @@ def export_pt2(model="default", out: str | os.PathLike = "export/lgd.pt2", steps
         raise InputError(f"--format pt2 takes --precision {' or '.join(PT2_PRECISIONS)}, not {precision!r} (int8's "
                          "dynamic quantisation does not go through torch.export; use --format ts).")
     if sampler != "ddim":
-        raise InputError(f"--format pt2 runs the DDIM sampler only, not {sampler!r} (DDPM's {1000}-step loop would "
-                         "be unrolled into the compiled program; use --format ts).")
+        raise InputError(f"--format pt2 runs the DDIM sampler only, not {sampler!r} (DDPM's T-step loop would be "
+                         "unrolled into the compiled program; use --format ts).")
     tolerance_px = PT2_PRECISIONS[precision] if tolerance_px is None else tolerance_px
     if not (isinstance(tolerance_px, int | float) and 0 <= tolerance_px < float("inf")):
         raise InputError(f"--tolerance must be a finite number >= 0, not {tolerance_px!r}.")
@@ -319,7 +319,7 @@ def read_manifest(path) -> dict:
     if missing:
         raise ModelFileError(f"{path} lacks the compiled program(s) {', '.join(missing)}: a truncated or edited "
                              "package.")
-    vocab = [v for v in (files["vocab.txt"] or "").split("\n")]
+    vocab = (files["vocab.txt"] or "").split("\n")
     if cfg.text != "none" and len(vocab) < 4:
         raise ModelFileError(f"{path} has no tokenizer vocabulary (vocab.txt): re-export it.")
     return {"config": cfg.to_dict(), "export": export, "vocab": vocab, "lgdkit_version": files["lgdkit_version.txt"]}

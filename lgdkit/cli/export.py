@@ -22,7 +22,8 @@ def register(sub, verb: str, help_text: str) -> None:
                         "bf16) or dynamic int8 (ts only)")
     p.add_argument("--tolerance", type=float, default=None,
                    help="max distance of the artifact's grasps from the eager model's at the same precision, "
-                        "rows paired whatever their order, pixels (default: 0.01 fp32, 1.0 bf16, 8.0 int8)")
+                        "rows paired whatever their order, pixels (default: 0.01 fp32, 1.0 bf16, 8.0 int8; pt2: "
+                        "0.01 fp32, 2.5 bf16)")
     p.add_argument("--threads", type=int, default=None,
                    help="pt2: the CPU thread count compiled into its kernels (default: torch's here)")
     p.add_argument("--text-weights", default=None, help="directory with MiniLM weights (else LGDKIT_TEXT_WEIGHTS "

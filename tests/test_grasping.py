@@ -192,8 +192,8 @@ def test_trial_with_a_calibration_file(tmp_path):
         run_trials("pick up the box", detector="oracle", calib=str(path))
 
 
-def test_jaws_collide_with_what_the_camera_sees_beside_the_grasp():
-    from lgdkit.grasping import GraspPose, jaws_collide
+def test_gripper_collides_with_what_the_camera_sees_beside_the_grasp():
+    from lgdkit.grasping import GraspPose, gripper_collides
 
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # closing along base x, approach down
@@ -201,12 +201,19 @@ def test_jaws_collide_with_what_the_camera_sees_beside_the_grasp():
     pose = GraspPose(T, 0.04, np.zeros(6), 0.03)
     xs, ys = np.meshgrid(np.linspace(0.5, 0.7, 81), np.linspace(-0.1, 0.1, 81))
     table = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
-    assert not jaws_collide(pose, table, open_width_m=0.05)
+    assert not gripper_collides(pose, table, open_width_m=0.05)
     # A neighbour 3 cm tall just outside the opening, under the left pad's footprint (x in [0.625, 0.635]).
     neighbour = table[(np.abs(table[:, 0] - 0.63) < 0.004) & (np.abs(table[:, 1]) < 0.01)] + [0, 0, 0.03]
-    assert jaws_collide(pose, np.concatenate([table, neighbour]), open_width_m=0.05)
+    assert gripper_collides(pose, np.concatenate([table, neighbour]), open_width_m=0.05)
     # The same object inside the opening is what the jaws close on, not a collision.
-    assert not jaws_collide(pose, np.concatenate([table, neighbour - [0.02, 0, 0]]), open_width_m=0.05)
+    assert not gripper_collides(pose, np.concatenate([table, neighbour - [0.02, 0, 0]]), open_width_m=0.05)
+    # ... unless it stands taller than the fingers are long: then the palm comes down on it (the pads' tips are
+    # at 1 cm, the palm's underside 5.5 cm above them, its footprint 11 x 6 cm): a 7 cm tall block under the
+    # palm but outside both pads' footprints stops the palm; a 6 cm one, or one beside the palm, does not.
+    block = table[(np.abs(table[:, 0] - 0.6) < 0.004) & (np.abs(table[:, 1] - 0.02) < 0.004)]
+    assert gripper_collides(pose, np.concatenate([table, block + [0, 0, 0.07]]), open_width_m=0.05)
+    assert not gripper_collides(pose, np.concatenate([table, block + [0, 0, 0.06]]), open_width_m=0.05)
+    assert not gripper_collides(pose, np.concatenate([table, block + [0, 0.04, 0.07]]), open_width_m=0.05)
 
 
 def test_candidates_over_bare_table_and_colliding_jaws_go_last():
@@ -222,7 +229,9 @@ def test_candidates_over_bare_table_and_colliding_jaws_go_last():
         return GraspPose(T, 0.03, np.array([x, 0, 0, 0, 0, 0]), top_z)
 
     bare, ok1, ok2 = pose(0.55, 0.003), pose(0.6, 0.04), pose(0.62, 0.05)
-    post = table[(np.abs(table[:, 0] - 0.675) < 0.004) & (np.abs(table[:, 1]) < 0.01)] + [0, 0, 0.08]
+    # 6 cm tall: under the right pad of the grasp at 0.65, and at the palm's edge of the one at 0.62 but lower
+    # than its underside (gripper_collides)
+    post = table[(np.abs(table[:, 0] - 0.675) < 0.004) & (np.abs(table[:, 1]) < 0.01)] + [0, 0, 0.06]
     collide = pose(0.65, 0.05)  # its right pad (x in [0.67, 0.68]) comes down on the post at x = 0.675
     order = order_poses([bare, collide, ok1, ok2], np.concatenate([table, post]), 0.0, lambda p: 0.04)
     assert [p.rect[0] for p in order] == [0.6, 0.62, 0.65, 0.55]

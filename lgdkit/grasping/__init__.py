@@ -22,7 +22,7 @@ from lgdkit.grasping.pose import (
     depth_cloud,
     flipped,
     grasp_pose_from_rect,
-    jaws_collide,
+    gripper_collides,
     open_width_m,
     order_poses,
     table_height_m,
@@ -42,6 +42,6 @@ from lgdkit.grasping.sim_trials import (
 
 __all__ = ["GRASP_DEPTH_M", "HOLD_S", "LIFT_HEIGHT_M", "PRE_GRASP_HEIGHT_M", "SCENES", "GraspPose", "ModelDetector",
            "OracleDetector", "PickResult", "TrialResult", "Truth", "bench_sim", "depth_cloud", "detect_fused",
-           "flipped", "grasp_pose_from_rect", "in_full_view", "jaws_collide", "make_detector", "open_width_m",
+           "flipped", "grasp_pose_from_rect", "gripper_collides", "in_full_view", "make_detector", "open_width_m",
            "order_poses", "parse_prompt", "pick", "principal_axis_grasp", "run_pick_trial", "run_trial",
            "run_trials", "sample_trial_scene", "summarize", "table_height_m"]

@@ -22,8 +22,14 @@ FINGERTIP_BELOW_TCP_M = 0.010
 PAD_WIDTH_M = 0.022
 PAD_THICKNESS_M = 0.010
 """Pad size across the closing axis and along it (robots/iiwa_2f85.urdf)."""
+PALM_LENGTH_M = 0.11
+PALM_WIDTH_M = 0.06
+"""The palm's footprint along the closing axis and across it (robots/iiwa_2f85.urdf, ``gripper_base``)."""
+PALM_ABOVE_TIPS_M = 0.055
+"""The palm's underside is this far above the pads' tips (the fingers' length, robots/iiwa_2f85.urdf)."""
 JAW_COLLISION_MARGIN_M = 0.004
-"""Seen points this far above a pad's tips inside its footprint mean the pad would land on them."""
+"""Seen points this far above a pad's tips (or the palm's underside) inside its footprint mean it would land
+on them."""
 MIN_OBJECT_HEIGHT_M = 0.006
 """A rectangle whose central depth is less than this above the table has nothing between the jaws."""
 
@@ -131,28 +137,34 @@ def depth_cloud(depth_m: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, d
     return _backproject(uv, depth[rows, cols], K, dist) @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
-def jaws_collide(pose: GraspPose, cloud_base: np.ndarray, open_width_m: float, min_points: int = 3) -> bool:
-    """Whether either open pad, coming straight down to the grasp, would land on something the camera sees:
-    at least ``min_points`` points of ``cloud_base`` [N, 3] inside a pad's footprint (``PAD_THICKNESS_M``
-    beyond the opening along the closing axis, ``PAD_WIDTH_M`` across it) higher than
-    ``JAW_COLLISION_MARGIN_M`` above the pad tips. Points hidden from the camera are not checked."""
+def gripper_collides(pose: GraspPose, cloud_base: np.ndarray, open_width_m: float, min_points: int = 3) -> bool:
+    """Whether the open gripper, coming straight down to the grasp, would land on something the camera sees:
+    at least ``min_points`` points of ``cloud_base`` [N, 3] higher than ``JAW_COLLISION_MARGIN_M`` above
+    either pad's tips inside that pad's footprint (``PAD_THICKNESS_M`` beyond the opening along the closing
+    axis, ``PAD_WIDTH_M`` across it), or above the palm's underside (``PALM_ABOVE_TIPS_M`` over the tips)
+    inside its footprint (``PALM_LENGTH_M`` x ``PALM_WIDTH_M``): a part of the object or a neighbour taller
+    than the fingers are long stops the palm. Points hidden from the camera are not checked."""
     T = pose.T_base_tcp
     rel = cloud_base - T[:3, 3]
     a = rel @ T[:3, 0]  # along the closing axis
     b = rel @ T[:3, 1]  # across it
+    z = cloud_base[:, 2]
     tip_z = T[2, 3] - FINGERTIP_BELOW_TCP_M
     half = open_width_m / 2
     in_pad = (np.abs(a) >= half) & (np.abs(a) <= half + PAD_THICKNESS_M) & (np.abs(b) <= PAD_WIDTH_M / 2)
-    return int(np.count_nonzero(in_pad & (cloud_base[:, 2] > tip_z + JAW_COLLISION_MARGIN_M))) >= min_points
+    in_palm = (np.abs(a) <= PALM_LENGTH_M / 2) & (np.abs(b) <= PALM_WIDTH_M / 2)
+    hits = (in_pad & (z > tip_z + JAW_COLLISION_MARGIN_M)) | \
+        (in_palm & (z > tip_z + PALM_ABOVE_TIPS_M - JAW_COLLISION_MARGIN_M))
+    return int(np.count_nonzero(hits)) >= min_points
 
 
 def order_poses(poses: list, cloud_base: np.ndarray, table_z_m: float, open_width) -> list:
     """Candidates in the order to try them: the detector's (best first), except that those with nothing
     between the jaws (the depth in the rectangle's centre is within ``MIN_OBJECT_HEIGHT_M`` of the table
-    top ``table_z_m``) go last, and before them those whose jaws would come down on something
-    (``jaws_collide`` with ``open_width(pose)``)."""
+    top ``table_z_m``) go last, and before them those whose pads or palm would come down on something
+    (``gripper_collides`` with ``open_width(pose)``)."""
     return sorted(poses, key=lambda ps: (ps.top_z_m - table_z_m < MIN_OBJECT_HEIGHT_M,
-                                         jaws_collide(ps, cloud_base, open_width(ps))))
+                                         gripper_collides(ps, cloud_base, open_width(ps))))
 
 
 def open_width_m(pose: GraspPose, stroke_m: float) -> float:

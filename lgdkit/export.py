@@ -264,6 +264,24 @@ class _TermAsInterrupt:
             signal.signal(signal.SIGTERM, self._old)
 
 
+def load_for_export(model, text_weights, samples, steps, sampler) -> tuple:
+    """The model an export is built from (a loaded LGD, "default" or a checkpoint path), on the CPU in eval
+    mode, with its name and its checked sampler settings: ``(model, name, samples, steps, sampler)``. A path's
+    settings are checked against its config before the load (a bad ``--samples`` costs no load)."""
+    from lgdkit.model.config import check_sampling
+    from lgdkit.model.io import load_model, read_config, resolve_model_dir
+
+    if isinstance(model, str | Path):
+        check_sampling(read_config(resolve_model_dir(model))[0], samples, steps, sampler)
+        name = str(model)
+        model = load_model(model, text_weights=text_weights)
+    else:
+        name = getattr(model, "model_dir", "in-memory")
+    model = model.cpu().eval()
+    samples, steps, sampler = check_sampling(model.cfg, samples, steps, sampler)
+    return model, name, samples, steps, sampler
+
+
 def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", steps: int | None = None,
                  samples: int | None = None, sampler: str = "ddim", tolerance_px: float | None = None,
                  text_weights: str | None = None, check_prompt: str = "grasp the red block",
@@ -280,22 +298,12 @@ def export_model(model="default", out: str | os.PathLike = "export/lgd.ts", step
     if precision not in PRECISIONS:
         raise InputError(f"unknown precision {precision!r}: use one of {', '.join(PRECISIONS)}.")
     tolerance_px = PRECISIONS[precision] if tolerance_px is None else tolerance_px
-    from lgdkit.model.config import check_sampling
-    from lgdkit.model.io import load_model, read_config, resolve_model_dir
 
     out = check_out_path(out)
     if not (isinstance(tolerance_px, int | float) and 0 <= tolerance_px < float("inf")):
         raise InputError(f"--tolerance must be a finite number >= 0, not {tolerance_px!r}.")
-    if isinstance(model, str | Path):  # the sampler settings are checked against the config before the load
-        check_sampling(read_config(resolve_model_dir(model))[0], samples, steps, sampler)
-    if isinstance(model, str | Path):
-        name = str(model)
-        model = load_model(model, text_weights=text_weights)
-    else:
-        name = getattr(model, "model_dir", "in-memory")
-    model = model.cpu().eval()
+    model, name, samples, steps, sampler = load_for_export(model, text_weights, samples, steps, sampler)
     cfg = model.cfg
-    samples, steps, sampler = check_sampling(cfg, samples, steps, sampler)
     ddpm = sampler == "ddpm"
     t0 = time.perf_counter()
     twin = with_precision(model.core, precision)

@@ -159,12 +159,11 @@ def export_pt2(model="default", out: str | os.PathLike = "export/lgd.pt2", steps
         _tmp_prefix,
         _umask,
         grasp_set_distance,
+        load_for_export,
         sample_image,
         sweep_stale_tmp,
         with_precision,
     )
-    from lgdkit.model.config import check_sampling
-    from lgdkit.model.io import load_model, read_config, resolve_model_dir
 
     if precision not in PT2_PRECISIONS:
         raise InputError(f"--format pt2 takes --precision {' or '.join(PT2_PRECISIONS)}, not {precision!r} (int8's "
@@ -179,18 +178,10 @@ def export_pt2(model="default", out: str | os.PathLike = "export/lgd.pt2", steps
     if threads < 1:
         raise InputError(f"--threads must be at least 1, not {threads}.")
     out = check_pt2_out_path(out)
-    if isinstance(model, str | Path):
-        check_sampling(read_config(resolve_model_dir(model))[0], samples, steps, sampler)
     check_toolchain()
     package_pt2, _ = _archive_api()
-    if isinstance(model, str | Path):
-        name = str(model)
-        model = load_model(model, text_weights=text_weights)
-    else:
-        name = getattr(model, "model_dir", "in-memory")
-    model = model.cpu().eval()
+    model, name, samples, steps, sampler = load_for_export(model, text_weights, samples, steps, sampler)
     cfg = model.cfg
-    samples, steps, sampler = check_sampling(cfg, samples, steps, sampler)
     t0 = time.perf_counter()
     twin = with_precision(model.core, precision)
     has_text = cfg.text != "none"

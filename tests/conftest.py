@@ -45,3 +45,18 @@ def deadline():
             signal.signal(signal.SIGALRM, old)
 
     return limit
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    """A checkpoint directory of the tiny preset (seeded), written once per test module."""
+    import torch
+
+    from lgdkit.model.config import make_config
+    from lgdkit.model.io import write_model_dir
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    d = tmp_path_factory.mktemp("m") / "ckpt"
+    write_model_dir(LGD(make_config("tiny")), d)
+    return d

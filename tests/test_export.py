@@ -14,16 +14,6 @@ from lgdkit import load_model
 from lgdkit.errors import InputError, ModelFileError
 from lgdkit.export import PRECISIONS, export_model, load_exported, sample_image
 from lgdkit.model.config import make_config
-from lgdkit.model.io import write_model_dir
-from lgdkit.model.lgd import LGD
-
-
-@pytest.fixture(scope="module")
-def tiny_ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    d = tmp_path_factory.mktemp("m") / "ckpt"
-    write_model_dir(LGD(make_config("tiny")), d)
-    return d
 
 
 def test_export_reloads_with_torch_alone_and_matches_eager(tiny_ckpt, tmp_path):

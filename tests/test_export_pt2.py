@@ -13,16 +13,6 @@ from lgdkit import __version__, load_model
 from lgdkit.errors import InputError, ModelFileError, NotAvailableError
 from lgdkit.export_pt2 import FORMAT, export_pt2, read_manifest
 from lgdkit.model.config import make_config
-from lgdkit.model.io import write_model_dir
-from lgdkit.model.lgd import LGD
-
-
-@pytest.fixture(scope="module")
-def tiny_ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    d = tmp_path_factory.mktemp("m") / "ckpt"
-    write_model_dir(LGD(make_config("tiny")), d)
-    return d
 
 
 def _vocab() -> list:

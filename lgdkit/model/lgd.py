@@ -462,7 +462,6 @@ class Prediction:
 
 
 PROMPT_CACHE_SIZE = 64
-PROMPT_BATCH = 64  # prompts per text-encoder call when many are encoded (LGD.encode_prompts)
 """How many prompt encodings a model keeps (``PromptCache``)."""
 
 
@@ -607,22 +606,6 @@ class LGDCore(nn.Module):
         tokens, _ = self.text_encoder(ids, mask)
         return tokens, mask
 
-    @torch.jit.ignore
-    def encode_prompt_batch(self, prompts: List[str]) -> Tuple[Tensor, Tensor]:
-        """Prompts -> token states [B, L, Dt], mask [B, L] (padded to the longest, padding masked out of the
-        encoder's attention), in one encoder call: ``encode_prompt``'s states for each, within float rounding,
-        at a fraction of the cost of one call per prompt (training preparation encodes thousands)."""
-        rows = [self.tokenizer(p) for p in prompts]
-        length = max(int(r.shape[0]) for r in rows)
-        ids = torch.zeros(len(rows), length, dtype=torch.long)  # padding ids are masked: any valid id serves
-        mask = torch.zeros(len(rows), length, dtype=torch.bool)
-        for b, r in enumerate(rows):
-            ids[b, : r.shape[0]] = r
-            mask[b, : r.shape[0]] = True
-        dev = self.codec_device()
-        tokens, _ = self.text_encoder(ids.to(dev), mask.to(dev))
-        return tokens, mask.to(dev)
-
     # ---- sampling ----
     @torch.jit.export
     def sample(self, patches: Tensor, tokens: Tensor, mask: Tensor, seed: int, steps: int, samples: int,
@@ -739,15 +722,8 @@ class LGD(nn.Module):
     def encode_prompts(self, prompts: List[str]) -> Tuple[Tensor, Tensor]:
         """Prompts -> padded token states [B, L, Dt] and mask [B, L]; each unique prompt is encoded once (and
         kept in ``prompt_cache``)."""
-        unique = list(dict.fromkeys(prompts))
-        fresh: dict = {}  # the uncached ones, encoded in batches
-        missing = [p for p in unique if p not in self.prompt_cache]
-        for start in range(0, len(missing), PROMPT_BATCH):
-            chunk = missing[start:start + PROMPT_BATCH]
-            t, m = self.core.encode_prompt_batch(chunk)
-            fresh.update({p: t[i, : int(m[i].sum())].cpu() for i, p in enumerate(chunk)})
-        encoded = {p: self.prompt_cache.get(p, lambda q: fresh[q] if q in fresh else
-                                            self.core.encode_prompt(q)[0][0].cpu()) for p in unique}
+        encoded = {p: self.prompt_cache.get(p, lambda q: self.core.encode_prompt(q)[0][0].cpu())
+                   for p in dict.fromkeys(prompts)}
         seqs = [encoded[p] for p in prompts]
         L = max(s.shape[0] for s in seqs)
         tokens = torch.zeros(len(seqs), L, seqs[0].shape[-1])

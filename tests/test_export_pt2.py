@@ -172,29 +172,33 @@ def test_bench_latency_times_exports_side_by_side(tmp_path, fake_load):
 
 
 def test_no_cxx_compiler_is_one_line_before_the_model_loads(tiny_ckpt, tmp_path, monkeypatch, capfd):
+    import contextlib
     import sys
 
     from lgdkit.cli import main
 
-    if "torch._inductor.config" in sys.modules:  # Inductor loaded: its setting is what the check reads
-        monkeypatch.setattr(sys.modules["torch._inductor.config"].cpp, "cxx", ("/nonexistent/g++",))
     monkeypatch.setenv("CXX", "/nonexistent/g++")
-    rc = main(["export", "--format", "pt2", "--model", str(tiny_ckpt), "--out", str(tmp_path / "m.pt2")])
+    config = sys.modules.get("torch._inductor.config")  # Inductor loaded: its setting is what the check reads (its
+    # own patch() sets and restores it; pytest's monkeypatch cannot undo an attribute of its config proxies)
+    with config.patch({"cpp.cxx": ("/nonexistent/g++",)}) if config is not None else contextlib.nullcontext():
+        rc = main(["export", "--format", "pt2", "--model", str(tiny_ckpt), "--out", str(tmp_path / "m.pt2")])
     err = capfd.readouterr().err
     assert rc == 2 and "no C++ compiler found (/nonexistent/g++" in err and err.strip().count("\n") == 0
     assert "Traceback" not in err and not (tmp_path / "m.pt2").exists()
 
 
 def test_torch_without_aoti_is_one_line(tmp_path, monkeypatch):
+    import contextlib
     import shutil
     import sys
 
     monkeypatch.setenv("CXX", shutil.which("true") or "/bin/true")  # the compiler check passes
-    if "torch._inductor.config" in sys.modules:
-        monkeypatch.setattr(sys.modules["torch._inductor.config"].cpp, "cxx", (shutil.which("true"),))
-    monkeypatch.setitem(sys.modules, "torch._inductor", None)  # a torch without Inductor: its import fails
-    with pytest.raises(NotAvailableError, match="no AOTInductor"):
-        export_pt2("default", tmp_path / "m.pt2")
+    config = sys.modules.get("torch._inductor.config")  # loaded by an earlier test: its own patch() sets and
+    # restores cpp.cxx (pytest's monkeypatch cannot undo an attribute of Inductor's config proxies)
+    with config.patch({"cpp.cxx": (shutil.which("true"),)}) if config is not None else contextlib.nullcontext():
+        monkeypatch.setitem(sys.modules, "torch._inductor", None)  # a torch without Inductor: its import fails
+        with pytest.raises(NotAvailableError, match="no AOTInductor"):
+            export_pt2("default", tmp_path / "m.pt2")
     monkeypatch.setitem(sys.modules, "torch.export.pt2_archive._package", None)
     with pytest.raises(NotAvailableError, match="cannot read or write AOTInductor packages"):
         load_model(str(write_package(tmp_path / "m.pt2")))

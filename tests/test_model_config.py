@@ -102,17 +102,6 @@ def test_fields_that_must_fit_each_other(overrides, message):
 
 
 # ------------------------------------------------------------------------------ the probes, on disk
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from lgdkit.model.io import write_model_dir
-    from lgdkit.model.lgd import LGD
-
-    torch.manual_seed(0)
-    d = tmp_path_factory.mktemp("cfg") / "ckpt"
-    write_model_dir(LGD(make_config("tiny")), d)
-    return d
-
-
 def _edit_config(src, dst, **changes):
     import shutil
 
@@ -132,17 +121,17 @@ def _edit_config(src, dst, **changes):
     {"samples": 0}, {"samples": 1e8}, {"samples": 100_000_000}, {"image_size": "224"},
     {"format_version": float("nan")}, {"format_version": "1"}, {"dropout": -0.1}, {"sampler": "euler"},
 ])
-def test_bad_config_json_is_one_line_before_a_model_is_built(ckpt, tmp_path, change):
+def test_bad_config_json_is_one_line_before_a_model_is_built(tiny_ckpt, tmp_path, change):
     from lgdkit.model.io import load_model
 
-    d = _edit_config(ckpt, tmp_path / "m", **change)
+    d = _edit_config(tiny_ckpt, tmp_path / "m", **change)
     with pytest.raises(ModelFileError) as info:
         load_model(d)
     assert str(list(change)[0]) in str(info.value) and "\n" not in str(info.value)
 
 
 @pytest.mark.parametrize("kind", ["nan", "int8", "inf"])
-def test_nan_or_integer_weights_are_refused(ckpt, tmp_path, kind):
+def test_nan_or_integer_weights_are_refused(tiny_ckpt, tmp_path, kind):
     import shutil
 
     from safetensors.torch import load_file, save_file
@@ -150,7 +139,7 @@ def test_nan_or_integer_weights_are_refused(ckpt, tmp_path, kind):
     from lgdkit.model.io import load_model
 
     d = tmp_path / "m"
-    shutil.copytree(ckpt, d)
+    shutil.copytree(tiny_ckpt, d)
     tensors = load_file(str(d / "model.safetensors"))
     name = next(k for k, v in tensors.items() if v.is_floating_point() and v.numel() > 4)
     if kind == "int8":
@@ -169,10 +158,10 @@ def test_nan_or_integer_weights_are_refused(ckpt, tmp_path, kind):
     ({"sampler": "euler"}, "sampler must be one of ddim, ddpm"), ({"steps": 2000}, "at most the model's T"),
     ({"steps": 2.5}, "steps must be an integer"),
 ])
-def test_bad_sampling_arguments_are_one_line(ckpt, kw, message):
+def test_bad_sampling_arguments_are_one_line(tiny_ckpt, kw, message):
     from lgdkit.model.io import load_model
 
-    model = load_model(ckpt)
+    model = load_model(tiny_ckpt)
     img = np.zeros((40, 50, 3), np.uint8)
     with pytest.raises(InputError, match=message):
         model.predict(img, "grasp the mug", **kw)

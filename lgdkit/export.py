@@ -206,9 +206,9 @@ def _tmp_prefix(out: Path) -> str:
 
 
 def sweep_stale_tmp(out: Path) -> list[Path]:
-    """Remove the temporary files that killed exports to ``out`` left beside it (``.<name>.<pid>.*.tmp``, a pt2
-    export's ``.tmp.pt2``
-    whose process no longer runs); returns them. A SIGKILL cannot be caught, so this is how they go."""
+    """Remove the temporary files that killed exports to ``out`` left beside it (``.<name>.<pid>.*.tmp``, or
+    ``.tmp.pt2`` for a pt2 export, whose process no longer runs); returns them. A SIGKILL cannot be caught, so
+    this is how they go."""
     import re
 
     pattern = re.compile(re.escape(f".{out.name}.") + r"(\d+)\.[^/]*\.tmp(\.pt2)?$")

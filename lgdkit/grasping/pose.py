@@ -28,8 +28,8 @@ PALM_WIDTH_M = 0.06
 PALM_ABOVE_TIPS_M = 0.055
 """The palm's underside is this far above the pads' tips (the fingers' length, robots/iiwa_2f85.urdf)."""
 JAW_COLLISION_MARGIN_M = 0.004
-"""Seen points this far above a pad's tips (or the palm's underside) inside its footprint mean it would land
-on them."""
+"""Seen points more than this above a pad's tips, or less than this below the palm's underside, inside its
+footprint mean it would land on them."""
 MIN_OBJECT_HEIGHT_M = 0.006
 """A rectangle whose central depth is less than this above the table has nothing between the jaws."""
 

@@ -168,7 +168,7 @@ def summarize(results: list[TrialResult]) -> dict:
            "mean_trial_s": round(float(np.mean([r.timings.get("total", 0.0) for r in results])), 3)}
     if len(judged) < n:
         out["unjudged"] = n - len(judged)  # success None: the backend could not tell (success_rate is over the rest)
-    # every trial that did not succeed, so a benchmark's failures can be looked at (and rerun: trial + seed)
+    # every trial that did not succeed, so a benchmark's failures can be looked at
     out["failed_trials"] = [{"trial": r.trial, "prompt": r.prompt, "target": r.target, "failure": r.failure,
                              "lifted": r.lifted, "reason": r.reason} for r in results if r.success is not True]
     return out

@@ -249,7 +249,9 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     else:
         name = getattr(model, "model_dir", "in-memory")
     per_query = per_query or not hasattr(model, "core")  # a TorchScript export has predict() only
-    if precision != "fp32":
+    if not hasattr(model, "core") and precision == "fp32":
+        precision = getattr(model, "precision", precision)  # an export's own, reported below
+    elif precision != "fp32":
         from lgdkit.export import with_precision
 
         if not hasattr(model, "core"):

@@ -508,6 +508,7 @@ class ExportedPredictor:
                                                             export.get("sampler"))
         # what this artifact runs (its K and steps are baked in): the config eval and detect read defaults from
         self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps, sampler=self.sampler)
+        self.precision = str(export.get("precision", "fp32"))  # `lgdkit export --precision`'s (eval reports it)
         from lgdkit.model.lgd import PromptCache
 
         self.prompt_cache = PromptCache()

@@ -337,6 +337,11 @@ class Pt2Predictor:
                                                             export["sampler"])
         self.cfg = dataclasses.replace(cfg, samples=self._samples, steps=steps, sampler=self.sampler)
         self.S, self.grid = int(export["image_size"]), int(export["grid"])
+        self.precision = str(export["precision"])
+        if export.get("threads") is not None and int(export["threads"]) != torch.get_num_threads():
+            log.warning("%s was compiled for %d threads; this process runs %d (torch.get_num_threads()): its "
+                        "kernels use the compiled count, so re-export it with --threads %d for this machine",
+                        path, int(export["threads"]), torch.get_num_threads(), torch.get_num_threads())
         if export.get("torch_version") != torch.__version__:
             log.warning("%s was compiled with torch %s; this is torch %s: AOTInductor packages are tied to the "
                         "torch version that compiled them (re-export it if it fails)", path,

@@ -22,6 +22,7 @@ EPILOG = """examples:
   lgdkit data generate data/real --scenes 200 --assets assets
   lgdkit data generate data/s1 --scenes 1000 --shard 1/4     (on 4 machines: K = 0..3; docs/scaling.md)
   lgdkit data merge data/sim data/s0 data/s1 data/s2 data/s3
+  lgdkit data augment data/sim data/sim_aug --views 2     (then: lgdkit train --data data/sim --data data/sim_aug)
   RAY_ADDRESS=ray://head:10001 lgdkit data generate data/sim --scenes 100000 --engine ray
 """
 
@@ -76,6 +77,19 @@ def register(sub, verb: str, help_text: str) -> None:
     m.add_argument("out", metavar="OUT", help="merged dataset directory to write (must not exist or be empty)")
     m.add_argument("shards", metavar="SHARD_DIR", nargs="+", help="the shard folders (all N of them)")
     m.set_defaults(func=run_merge)
+
+    au = actions.add_parser("augment", help="write augmented views of a dataset's scenes as a dataset of their own",
+                            description="Each view of a scene: zoomed into (a window holding a grasp centre), "
+                                        "mirrored, turned by quarter turns (square images) and colour-jittered; "
+                                        "its depth, segmentation, camera intrinsics and grasps are mapped the "
+                                        "same way. Training with a frozen backbone reads cached features, so "
+                                        "this is how it sees augmented images: train on the union "
+                                        "(--data SRC --data OUT). Re-running continues a stopped run.")
+    au.add_argument("src", metavar="SRC", help="native dataset directory to read")
+    au.add_argument("out", metavar="OUT", help="dataset directory to write the views to (outside SRC)")
+    au.add_argument("--views", type=int, default=2, metavar="V", help="views per scene, 1 to 16 (default 2)")
+    au.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    au.set_defaults(func=run_augment)
 
     a = actions.add_parser("assets", help="build or check a mesh asset library (real objects for the scenes)",
                            description="Mesh assets of real objects, imported from local copies of public "
@@ -149,6 +163,14 @@ def run_generate(args) -> int:
     print_json(summary)
     # stdout is the JSON summary only; the hint is for the person at the terminal
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png", file=sys.stderr)
+    return 0
+
+
+def run_augment(args) -> int:
+    from lgdkit.data.augment import augment_dataset
+
+    print_json(augment_dataset(args.src, args.out, views=args.views, seed=args.seed))
+    print(f"next: lgdkit data show {args.out} --index 0 --out view.png", file=sys.stderr)
     return 0
 
 

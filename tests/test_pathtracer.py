@@ -138,8 +138,15 @@ def test_generate_with_mitsuba_keeps_labels_resumes_and_records_the_renderer(tmp
         assert _files(tmp_path / "mi", sub) == _files(tmp_path / "tiny", sub)
     assert (tmp_path / "mi" / "manifest.jsonl").read_bytes() == (tmp_path / "tiny" / "manifest.jsonl").read_bytes()
     assert _files(tmp_path / "mi", "images") == _files(tmp_path / "mi_once", "images")
-    assert all(a != b for a, b in zip(_files(tmp_path / "mi", "images").values(),
-                                      _files(tmp_path / "tiny", "images").values()))
+    # path traced where the scene holds a sample; a scene without one keeps TinyRenderer's picture, and says so
+    scenes = [json.loads(line) for line in (tmp_path / "mi" / "scenes.jsonl").read_text().splitlines()]
+    labelled = {json.loads(line)["scene_id"] for line in (tmp_path / "mi" / "manifest.jsonl").read_text().splitlines()}
+    mi, tiny = _files(tmp_path / "mi", "images"), _files(tmp_path / "tiny", "images")
+    for sc in scenes:
+        name = Path(sc["image"]).name
+        assert (mi[name] != tiny[name]) == (sc["scene_id"] in labelled)
+        assert sc.get("rgb_renderer") == (None if sc["scene_id"] in labelled else "tiny")
+    assert labelled
     with pytest.raises(LgdkitError, match="renderer"):
         generate_dataset(tmp_path / "mi", 4, **kw)  # resuming with another renderer is refused
 
@@ -174,3 +181,23 @@ def test_egl_draws_each_scene_with_its_own_textures():
     assert not np.array_equal(alone["rgb"], tiny["rgb"])  # it is another renderer
     # the same scene: the two rasterisers disagree on edge pixels only
     assert (alone["seg"] == tiny["seg"]).mean() > 0.97
+
+
+def test_only_scenes_that_hold_a_sample_are_path_traced(monkeypatch):
+    """Labels need only TinyRenderer's segmentation and depth: a scene without samples skips the path tracer
+    (nothing reads its picture) and records that its picture is TinyRenderer's."""
+    import dataclasses
+
+    import lgdkit.scene.pathtracer as pathtracer
+
+    calls = []
+    monkeypatch.setattr(pathtracer, "render_rgb", lambda *a, **k: calls.append(1) or np.zeros((64, 64, 3), np.uint8))
+    cfg = SynthConfig(size=64, renderer="mitsuba", category_split=default_split(), min_grasps=10 ** 6)
+    client = new_client()
+    try:
+        empty = make_scene(client, SEED, 0, cfg)
+        assert not empty["samples"] and not calls and empty["scene"]["rgb_renderer"] == "tiny"
+        full = make_scene(client, SEED, 0, dataclasses.replace(cfg, min_grasps=1))
+    finally:
+        client.disconnect()
+    assert full["samples"] and calls == [1] and "rgb_renderer" not in full["scene"]

@@ -164,6 +164,8 @@ def realism(data, max_crops: int = 2000, batch_size: int = 32, show_progress: bo
     for rec in reader.scenes.values():
         if len(crops) >= max_crops:
             break
+        if rec.get("rgb_renderer"):
+            continue  # not drawn by the dataset's renderer (a scene without samples is not path traced)
         todo = [o for o in rec["objects"] if o["category"] in right]
         skipped.update(o["category"] for o in rec["objects"] if o["category"] not in right)
         if not todo:

@@ -139,11 +139,6 @@ def _make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool) -> 
     camera = sample_camera(rng, cfg.size, cfg.style, table_top_z=spec.table.top_z, max_tilt_deg=cfg.max_tilt_deg,
                            dist_m=tuple(cfg.camera_dist_m))
     rgb, depth, seg = render(client, camera, built)
-    if cfg.renderer == "mitsuba":
-        from lgdkit.scene.pathtracer import render_rgb
-
-        rgb = render_rgb(client, camera, built, seed=spec.looks.seed)
-    rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
 
     obj_of_px, part_of_px = decode_seg(seg)
     free = seg == 0
@@ -187,6 +182,14 @@ def _make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool) -> 
             "level": level,
             "scores": np.round(labels.score, 4),
         })
+    # The labels need only the segmentation and depth, so the path tracer runs after them, and only for a
+    # scene that holds a sample: nothing reads the picture of one that does not (it keeps TinyRenderer's).
+    path_traced = cfg.renderer == "mitsuba" and bool(samples)
+    if path_traced:
+        from lgdkit.scene.pathtracer import render_rgb
+
+        rgb = render_rgb(client, camera, built, seed=spec.looks.seed)
+    rgb, depth_noisy = apply_looks(rgb, depth, spec.looks)
     objects = [{
         "id": o.id, "category": o.category, "color": o.color, "size_word": o.size_word,
         "parts": list(object_parts(o, library)), "pose": built.object_pose(client, o.id),
@@ -198,6 +201,7 @@ def _make_scene(client, seed: int, index: int, cfg: SynthConfig, keep: bool) -> 
                    "height": camera.height},
         "objects": objects,
         "spec": spec.to_dict(),
+        **({"rgb_renderer": "tiny"} if cfg.renderer == "mitsuba" and not path_traced else {}),
     }
     out = {"scene": scene, "rgb": rgb, "depth": depth_noisy, "seg": seg, "samples": samples}
     if keep:

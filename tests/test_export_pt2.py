@@ -171,15 +171,17 @@ def test_bench_latency_times_exports_side_by_side(tmp_path, fake_load):
         bench_exports([pkg, str(tmp_path)])
 
 
-def test_eval_reports_the_exports_precision_and_load_warns_of_other_threads(tmp_path, fake_load, caplog):
+def test_eval_reports_the_exports_precision_and_load_warns_of_other_threads_and_torch(tmp_path, fake_load, caplog):
     from lgdkit.data.synthetic import generate_dataset
     from lgdkit.evaluate import evaluate
 
-    pkg = str(write_package(tmp_path / "m.pt2", export_extra={"precision": "bf16", "threads": 3}))
+    pkg = str(write_package(tmp_path / "m.pt2", export_extra={"precision": "bf16", "threads": 3,
+                                                              "torch_version": "2.0.0"}))
     with caplog.at_level("WARNING", logger="lgdkit.export_pt2"):
         m = load_model(pkg)
     assert m.precision == "bf16"
     assert f"compiled for 3 threads; this process runs {torch.get_num_threads()}" in caplog.text
+    assert f"compiled with torch 2.0.0; this is torch {torch.__version__}" in caplog.text
     generate_dataset(tmp_path / "d", 2, seed=1, size=64, progress=False)
     res = evaluate(m, str(tmp_path / "d"), show_progress=False)
     assert res["precision"] == "bf16" and res["per_query"] and res["n_seen"] + res["n_unseen"] > 0

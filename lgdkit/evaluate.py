@@ -63,6 +63,21 @@ def predict_prepared(model, prep, steps: int, samples: int, ddpm: bool = False, 
     return out, every
 
 
+JAWS = ("model", "half-opening")
+"""How a predicted rectangle's jaw size ``h`` is judged: "model" as predicted (lgdkit's labels draw the pads'
+width), "half-opening" as the published Cornell and Jacquard figures judge it (GG-CNN's evaluation, kept by
+GR-ConvNet, draws each predicted grasp with jaws half its opening: ``h = w / 2``)."""
+
+
+def judged(grasps: np.ndarray, jaws: str) -> np.ndarray:
+    """``grasps`` [..., 5+] as the paper's test sees them under the jaw convention ``jaws`` (``JAWS``)."""
+    if jaws == "model":
+        return grasps
+    out = np.array(grasps, dtype=np.float64, copy=True)
+    out[..., 3] = out[..., 2] / 2
+    return out
+
+
 def failure_kind(top, gts, hit: int | None, target_id: int) -> str:
     """Why a top-1 grasp ``[5]`` failed the paper's test against ``gts [M, 5]``: "wrong_object" (its centre
     lies on another object: ``hit`` is the segmentation's object id there, None when unknown), "no_object"
@@ -77,15 +92,16 @@ def failure_kind(top, gts, hit: int | None, target_id: int) -> str:
 
 def sample_outcomes(model, prep, reader, steps: int = 10, samples: int = 8, sampler: str = "ddim", seed: int = 0,
                     batch_size: int = 64, details: list | None = None,
-                    index: np.ndarray | None = None) -> tuple[list[dict], float]:
+                    index: np.ndarray | None = None, jaws: str = "model") -> tuple[list[dict], float]:
     """One outcome per prepared sample (from ``reader``) and the seconds the sampler took: everything the
     metric dict is made of (``summarize``), so shards of an evaluation combine exactly.
 
     Outcome: {"index" (the sample's place in the whole dataset: ``index`` [N], default 0..N-1), "split"
     ("base"/"new"), "success", "any_of_k", "source" (or None), "heldout" (a held-out template), "wrong_object"
     (None without a segmentation), "failure" (None on success), "grasp" (the top-1 [x, y, w, h, theta, score]
-    in the original image's pixels)}. ``details``: a list that gets one dict per sample: {"index" (in
-    ``reader``), "success", "failure", "grasp"}."""
+    in the original image's pixels, as predicted)}. ``details``: a list that gets one dict per sample:
+    {"index" (in ``reader``), "success", "failure", "grasp"}. ``jaws``: the jaw convention of the test
+    (``JAWS``)."""
     model.eval()
     t0 = time.perf_counter()
     top1, every = predict_prepared(model, prep, steps, samples, sampler == "ddpm", seed, batch_size,
@@ -98,7 +114,8 @@ def sample_outcomes(model, prep, reader, steps: int = 10, samples: int = 8, samp
         g = top1[i].astype(np.float64)
         grasp = [float(v) for v in ((g[0] - px) / scale, (g[1] - py) / scale, g[2] / scale, g[3] / scale, g[4], g[5])]
         place = int(i if index is None else index[i])
-        outcomes.append(_outcome(reader, i, place, top1[i, :5], every[i], prep.gt_all[i], grasp, seg_cache))
+        outcomes.append(_outcome(reader, i, place, judged(top1[i, :5], jaws), judged(every[i], jaws),
+                                 prep.gt_all[i], grasp, seg_cache))
         if details is not None:
             details.append({"index": i, "success": outcomes[-1]["success"], "failure": outcomes[-1]["failure"],
                             "grasp": grasp})
@@ -131,7 +148,7 @@ def _outcome(reader, i: int, place: int, top, every, gts, grasp: list, seg_cache
 
 def query_outcomes(model, reader, steps: int | None = None, samples: int | None = None, sampler: str = "ddim",
                    seed: int = 0, details: list | None = None, index: np.ndarray | None = None,
-                   show_progress: bool = True) -> tuple[list[dict], float]:
+                   show_progress: bool = True, jaws: str = "model") -> tuple[list[dict], float]:
     """= ``sample_outcomes``, one query at a time through ``model.predict(image, prompt, ...)``, the API that
     ``lgdkit detect`` and the robot loop call: the image as read from its file, the prompt as text, the noise
     seed ``seed`` + the sample's place in the whole dataset, the grasps in the original image's pixels. Works
@@ -154,7 +171,7 @@ def query_outcomes(model, reader, steps: int | None = None, samples: int | None 
                                      sampler=sampler).grasps, dtype=np.float32)  # [K, 6], best first
         elapsed += time.perf_counter() - t0
         grasp = [float(v) for v in g[0].astype(np.float64)]
-        outcomes.append(_outcome(reader, i, int(index[i]), g[0, :5], g[:, :5],
+        outcomes.append(_outcome(reader, i, int(index[i]), judged(g[0, :5], jaws), judged(g[:, :5], jaws),
                                  np.asarray(s.grasps, np.float32).reshape(-1, 5), grasp, seg_cache))
         if details is not None:
             details.append({"index": i, "success": outcomes[-1]["success"], "failure": outcomes[-1]["failure"],
@@ -210,7 +227,7 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
              sampler: str | None = None, seed: int = 0, format: str | None = None, limit: int | None = None,
              empty_prompt: bool = False, text_weights: str | None = None, device: str = "cpu",
              show_progress: bool = True, out: str | None = None, shard: tuple | str | None = None,
-             batch_size: int = 64, per_query: bool = False, precision: str = "fp32") -> dict:
+             batch_size: int = 64, per_query: bool = False, precision: str = "fp32", jaws: str = "model") -> dict:
     """Evaluate ``model`` (a loaded LGD, 'default', a checkpoint path or a TorchScript export ``.ts``) on the
     dataset at ``data``.
 
@@ -222,6 +239,8 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     eager model with that precision's Linear layers and, in bf16, vision convolutions
     (``lgdkit.export.with_precision``, the arithmetic of ``lgdkit export --precision``), so a precision's
     accuracy cost is measured batched, on cached features (bf16's own: ``lgdkit.prepare`` keys them apart).
+    ``jaws``: "model" (the rectangles as predicted) or "half-opening" (each predicted rectangle's jaw size
+    taken as half its opening, the convention of the published Cornell and Jacquard figures; ``JAWS``).
 
     ``out``: a folder for the pictures (``lgdkit.figures``): ``failures.png`` (the top-1 outcome breakdown)
     and ``samples.png`` (the most confident successes and failures, their grasps drawn); ``figures`` in the
@@ -236,6 +255,8 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
 
     if batch_size < 1:
         raise InputError("batch_size must be at least 1.")
+    if jaws not in JAWS:
+        raise InputError(f"Unknown jaw convention {jaws!r}; use one of {', '.join(JAWS)}.")
     shard = parse_shard(shard) if shard is not None else None
     if shard is not None and out is not None:
         raise InputError("--out draws the pictures of a whole run: give it to no shard (pictures of merged shards "
@@ -271,14 +292,15 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
 
     def outcomes_of(reader, index=None, details=None):
         if per_query:
-            return query_outcomes(model, reader, steps, samples, sampler, seed, details, index, show_progress)
+            return query_outcomes(model, reader, steps, samples, sampler, seed, details, index, show_progress, jaws)
         prep = prepare(reader, model, empty_prompt=empty_prompt, seed=seed, show_progress=show_progress)
-        return sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size, details, index)
+        return sample_outcomes(model, prep, reader, steps, samples, sampler, seed, batch_size, details, index, jaws)
 
     settings = {"model": str(name), "data": str(data), "steps": steps if sampler == "ddim" else model.cfg.T,
                 "samples": samples, "sampler": sampler, "seed": seed, "empty_prompt": empty_prompt,
                 "batch_size": batch_size, **({"per_query": True} if per_query else {}),
-                **({"precision": precision} if precision != "fp32" else {})}
+                **({"precision": precision} if precision != "fp32" else {}),
+                **({"jaws": jaws} if jaws != "model" else {})}
     if shard is not None:
         n_total = len(reader)
         ids = hashlib.sha256("\n".join(reader[i].id for i in range(n_total)).encode()).hexdigest()
@@ -291,7 +313,7 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
     outcomes, elapsed = outcomes_of(reader, details=details)
     res = {**summarize(outcomes), **{k: settings[k] for k in ("steps", "samples", "sampler")},
            "ms_per_query": round(1e3 * elapsed / max(1, len(outcomes)), 2), "per_query": per_query}
-    res.update(model=str(name), data=str(data), empty_prompt=empty_prompt, precision=precision)
+    res.update(model=str(name), data=str(data), empty_prompt=empty_prompt, precision=precision, jaws=jaws)
     if out is not None:
         from lgdkit.figures import evaluation_figures
 
@@ -300,7 +322,7 @@ def evaluate(model="default", data: str = "", steps: int | None = None, samples:
 
 
 SHARD_SETTINGS_COMPARED = ("sample_ids_sha256", "n_samples", "model", "steps", "samples", "sampler", "seed",
-                           "empty_prompt", "batch_size", "per_query", "precision")
+                           "empty_prompt", "batch_size", "per_query", "precision", "jaws")
 """What the shards of one evaluation must agree on (the data folder's path may differ between machines)."""
 
 
@@ -365,4 +387,5 @@ def merge_shards(records: list) -> dict:
     return {**summarize(outcomes), "steps": settings["steps"], "samples": settings["samples"],
             "sampler": settings["sampler"], "ms_per_query": round(1e3 * elapsed / max(1, len(outcomes)), 2),
             "per_query": bool(settings.get("per_query")), "precision": settings.get("precision", "fp32"),
+            "jaws": settings.get("jaws", "model"),
             "model": settings["model"], "data": settings["data"], "empty_prompt": settings["empty_prompt"]}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from blocks_dataset import make_blocks_dataset
 
-from lgdkit.evaluate import FAILURES, evaluate, failure_kind
+from lgdkit.evaluate import FAILURES, evaluate, failure_kind, judged
 from lgdkit.model.config import make_config
 from lgdkit.model.lgd import LGD
 
@@ -25,6 +25,15 @@ def test_failure_kind_names_the_reason():
     assert failure_kind(shifted, GT, hit=None, target_id=1) == "placement"  # no segmentation: geometry only
 
 
+def test_half_opening_jaws_judge_a_thin_rectangle_as_the_published_figures_do():
+    from lgdkit.geometry import grasp_success
+
+    thin = np.array([50.0, 50.0, 24.0, 4.0, 0.0])  # right place and angle, jaws a fifth of the label's: IoU 0.2
+    assert not grasp_success(judged(thin, "model"), GT)
+    assert judged(thin, "half-opening")[3] == 12.0 and grasp_success(judged(thin, "half-opening"), GT)
+    assert thin[3] == 4.0  # the prediction itself is kept
+
+
 @pytest.fixture(scope="module")
 def blocks(tmp_path_factory):
     return make_blocks_dataset(tmp_path_factory.mktemp("blocks") / "data", scenes=4)
@@ -41,6 +50,20 @@ def test_breakdown_adds_up_on_an_untrained_model(blocks):
     wrong = (res["wrong_object_seen"] * res["n_seen"] + res["wrong_object_unseen"] * res["n_unseen"]) / n
     assert wrong == pytest.approx(res["wrong_object_rate"])
     assert res["failures"]["wrong_object"] == pytest.approx(res["wrong_object_rate"], abs=1e-3)
+
+
+def test_jaws_convention_is_recorded_and_checked(blocks, capsys):
+    from lgdkit.cli import main
+    from lgdkit.errors import InputError
+
+    model = LGD(make_config("tiny"))
+    res = evaluate(model, blocks, samples=4, show_progress=False, jaws="half-opening")
+    assert res["jaws"] == "half-opening"
+    with pytest.raises(InputError, match="Unknown jaw convention 'wide'"):
+        evaluate(model, blocks, samples=4, show_progress=False, jaws="wide")
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--data", str(blocks), "--jaws", "wide"])
+    assert exc.value.code == 2 and "invalid choice: 'wide'" in capsys.readouterr().err
 
 
 def test_fractions_are_exact_so_each_figure_is_rounded_once(tmp_path, monkeypatch):

@@ -87,6 +87,9 @@ def test_merge_refuses_missing_duplicate_and_mismatched_shards(setup):
     other = evaluate(model, data, samples=2, batch_size=BATCH, show_progress=False, shard="1/3", seed=1)
     with pytest.raises(InputError, match=r"another 'seed'.*\(1 vs 0\)"):
         merge_shards([recs[0], other, recs[2]])
+    judged = evaluate(model, data, samples=2, batch_size=BATCH, show_progress=False, shard="1/3", jaws="half-opening")
+    with pytest.raises(InputError, match=r"another 'jaws'.*\('half-opening' vs None\)"):
+        merge_shards([recs[0], judged, recs[2]])
     cut = json.loads(json.dumps(recs[1]))
     cut["outcomes"] = cut["outcomes"][1:]
     with pytest.raises(InputError, match=r"^Samples 4 have no outcome \(of 14\)\.$"):

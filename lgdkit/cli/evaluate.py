@@ -16,7 +16,12 @@ and any-of-K success per public dataset a sample came from, from a prompts.json 
 names one), steps, samples, sampler, ms_per_query, per_query (the queries ran one at a time through the model's
 predict(): --per-query, or a .ts / .pt2 export, whose K, steps and sampler are the ones it was exported with),
 precision (--precision: the arithmetic of `lgdkit export --precision`: its Linear layers, and in bf16 the
-vision convolutions, whose features are cached apart).
+vision convolutions, whose features are cached apart), jaws (--jaws: how a predicted rectangle's jaw size is
+judged).
+
+--jaws half-opening judges each predicted rectangle with jaws half its opening (h = w / 2), as the published
+Cornell and Jacquard figures do (GG-CNN's evaluation, kept by GR-ConvNet); the default, model, judges the
+rectangles as predicted (lgdkit's labels draw the pads' width). The grasps themselves are the same.
 
 --shard K/N evaluates the batches b (of --batch-size samples, in dataset order) with b % N == K and prints
 the shard's record (JSON: per-sample outcomes); --merge combines the N records into the figures of one run:
@@ -56,6 +61,9 @@ def register(sub, verb: str, help_text: str) -> None:
                         "this way")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "int8"],
                    help="evaluate a checkpoint with the arithmetic of `lgdkit export --precision` (default fp32)")
+    p.add_argument("--jaws", default="model", choices=["model", "half-opening"],
+                   help="judge each predicted rectangle's jaw size as predicted (default) or as half its opening, "
+                        "the convention of the published Cornell and Jacquard figures")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -95,12 +103,13 @@ def run(args) -> int:
                        seed=args.seed, format=args.format, limit=args.limit, empty_prompt=args.empty_prompt,
                        text_weights=args.text_weights, device=args.device, show_progress=not args.quiet,
                        out=args.out, shard=args.shard, batch_size=args.batch_size, per_query=args.per_query,
-                       precision=args.precision)
+                       precision=args.precision, jaws=args.jaws)
     if args.json or args.shard is not None:
         print_json(res)
         return 0
     print(f"model {res['model']} on {res['data']} ({res['sampler']}, {res['steps']} steps, K={res['samples']}"
-          + (", one query at a time" if res.get("per_query") else "") + ")")
+          + (", one query at a time" if res.get("per_query") else "")
+          + (", jaws judged as half the opening" if res.get("jaws") == "half-opening" else "") + ")")
     print(f"  seen   {_fmt(res['seen'])}  (n={res['n_seen']})")
     print(f"  unseen {_fmt(res['unseen'])}  (n={res['n_unseen']})")
     print(f"  H      {_fmt(res['H'])}")

@@ -59,9 +59,9 @@ def view_transform(rng: np.random.Generator, hw: tuple[int, int], centres: np.nd
 def view_camera(camera: dict, t: dict) -> dict:
     """The scene record's ``camera`` {K, T_world_camera, width, height} of the camera that takes the view
     ``t`` (``view_transform``): the view's pixel of a scene point is ``M`` applied to the source's. With the
-    source's ``K`` = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] the map's linear part ``A R``-factors as
-    ``diag(f') R`` (a quarter turn swaps fx and fy): the new ``K`` has focal lengths ``f'`` and principal
-    point ``M (cx, cy)``, and the camera is rolled by ``R`` about its optical axis."""
+    source's ``K`` = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], the linear part of ``M`` times ``diag(fx, fy)``
+    factors as ``diag(f') R`` (a quarter turn swaps fx and fy): the new ``K`` has focal lengths ``f'`` and
+    principal point ``M (cx, cy)``, and the camera is rolled by ``R`` about its optical axis."""
     K = np.asarray(camera["K"], np.float64)
     M, R = t["M"], t["R"]
     D = M[:2, :2] @ K[:2, :2] @ R.T  # diagonal: M's linear part is R times a positive diagonal scale

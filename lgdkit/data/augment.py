@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lgdkit.data.dataset import Augment, colour_jitter
+from lgdkit.data.dataset import Augment, colour_jitter, zoom_window
 from lgdkit.errors import InputError
 
 MAX_VIEWS = 16
@@ -38,15 +38,9 @@ def view_transform(rng: np.random.Generator, hw: tuple[int, int], centres: np.nd
     rotation part."""
     H, W = hw
     M = np.eye(3)
-    window = None
-    if len(centres) and aug.zoom_min < 1 and rng.random() < aug.zoom_prob:
-        z = rng.uniform(aug.zoom_min, 1.0)
-        ch, cw = max(1, int(round(H * z))), max(1, int(round(W * z)))
-        gx, gy = centres[rng.integers(len(centres))]
-        gx, gy = min(max(float(gx), 0.5), W - 0.5), min(max(float(gy), 0.5), H - 0.5)
-        x0 = int(rng.integers(max(0, math.ceil(gx + 0.5 - cw)), min(W - cw, math.floor(gx - 0.5)) + 1))
-        y0 = int(rng.integers(max(0, math.ceil(gy + 0.5 - ch)), min(H - ch, math.floor(gy - 0.5)) + 1))
-        window = (x0, y0, cw, ch)
+    window = zoom_window(rng, hw, centres, aug)
+    if window is not None:
+        x0, y0, cw, ch = window
         M = np.array([[W / cw, 0.0, -x0 * W / cw], [0.0, H / ch, -y0 * H / ch], [0.0, 0.0, 1.0]])
     k = int(rng.integers(4)) if aug.rotate90 and H == W else 0
     R = np.rint([[math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)],

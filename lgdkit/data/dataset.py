@@ -71,6 +71,24 @@ def colour_jitter(image: np.ndarray, rng: np.random.Generator, aug: Augment) -> 
     return np.clip(np.rint(x * 255.0), 0, 255).astype(np.uint8)
 
 
+def zoom_window(rng: np.random.Generator, hw: tuple[int, int], centres: np.ndarray,
+                aug: Augment) -> tuple[int, int, int, int] | None:
+    """The zoom step's integer window ``(x0, y0, w, h)`` in an image of size ``hw`` (H, W), or None when no
+    zoom is drawn (probability ``1 - aug.zoom_prob``, or no grasp centre in ``centres`` [N, 2]): ``zoom``
+    times the image size, ``zoom`` uniform in ``[aug.zoom_min, 1]``, placed so that one of the centres,
+    drawn at random, lies at least half a pixel inside it (on a pixel, not on its edge)."""
+    if not (len(centres) and rng.random() < aug.zoom_prob and aug.zoom_min < 1):
+        return None
+    h, w = hw
+    z = rng.uniform(aug.zoom_min, 1.0)
+    ch, cw = max(1, int(round(h * z))), max(1, int(round(w * z)))
+    gx, gy = centres[rng.integers(len(centres))]
+    gx, gy = min(max(float(gx), 0.5), w - 0.5), min(max(float(gy), 0.5), h - 0.5)
+    x0 = int(rng.integers(max(0, math.ceil(gx + 0.5 - cw)), min(w - cw, math.floor(gx - 0.5)) + 1))
+    y0 = int(rng.integers(max(0, math.ceil(gy + 0.5 - ch)), min(h - ch, math.floor(gy - 0.5)) + 1))
+    return x0, y0, cw, ch
+
+
 def _rot90_matrix(k: int, size: int) -> np.ndarray:
     """Affine [2, 3] of ``np.rot90(img, k)`` on a square ``size`` image (counter-clockwise on screen)."""
     from lgdkit.geometry import rotation_matrix
@@ -149,15 +167,9 @@ class GraspDataset(torch.utils.data.Dataset):
         aug = self.augment
 
         # 1. zoom: an integer crop holding at least one grasp centre; grasps whose centre leaves are dropped
-        if aug and len(grasps) and rng.random() < aug.zoom_prob and aug.zoom_min < 1:
-            h, w = image.shape[:2]
-            z = rng.uniform(aug.zoom_min, 1.0)
-            ch, cw = max(1, int(round(h * z))), max(1, int(round(w * z)))
-            gx, gy = grasps[rng.integers(len(grasps)), :2]
-            # the anchor centre lands at least half a pixel inside the window (on a pixel, not on its edge)
-            gx, gy = min(max(float(gx), 0.5), w - 0.5), min(max(float(gy), 0.5), h - 0.5)
-            x0 = int(rng.integers(max(0, math.ceil(gx + 0.5 - cw)), min(w - cw, math.floor(gx - 0.5)) + 1))
-            y0 = int(rng.integers(max(0, math.ceil(gy + 0.5 - ch)), min(h - ch, math.floor(gy - 0.5)) + 1))
+        window = zoom_window(rng, image.shape[:2], grasps[:, :2], aug) if aug else None
+        if window is not None:
+            x0, y0, cw, ch = window
             image = image[y0 : y0 + ch, x0 : x0 + cw]
             mask = None if mask is None else mask[y0 : y0 + ch, x0 : x0 + cw]
             grasps = crop_grasps(grasps, x0, y0)

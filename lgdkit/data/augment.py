@@ -145,30 +145,34 @@ def augment_dataset(src, out, views: int = 2, seed: int = 0, augment: Augment | 
     new_scenes = new_samples = 0
     with NativeWriter(out_root, info, resume=True) as writer:
         done = writer.done_scene_ids()
-        todo = [(sid, v) for sid in ds.scenes if sid in by_scene for v in range(int(views))
-                if f"{sid}_a{v}" not in done]
-        bar = {} if show_progress else {"disable": True}
-        for sid, v in progress(todo, desc="augment", unit="view", **bar):
+        todo = {sid: [v for v in range(int(views)) if f"{sid}_a{v}" not in done] for sid in ds.scenes
+                if sid in by_scene}
+        todo = {sid: vs for sid, vs in todo.items() if vs}
+        bar = progress(total=sum(len(vs) for vs in todo.values()), desc="augment", unit="view",
+                       **({} if show_progress else {"disable": True}))
+        for sid, vs in todo.items():  # each scene's files are read once for all of its views
             scene = ds.scenes[sid]
             samples = by_scene[sid]
             rgb = read_image(src_root / scene["image"])
             seg = read_seg(src_root / scene["seg"])
             depth = np.load(src_root / scene["depth"]).astype(np.float32) if scene.get("depth") else None
             H, W = rgb.shape[:2]
-            rng = np.random.default_rng([int(seed), zlib.crc32(sid.encode()), v])
             centres = np.concatenate([np.asarray(s["grasps"], np.float64).reshape(-1, 5)[:, :2] for s in samples])
-            t = view_transform(rng, (H, W), centres, aug)
-            view_rgb = colour_jitter(apply_view(rgb, t), rng, aug)
-            suffix = f"_a{v}"
-            recs = _view_samples(samples, t["M"], (H, W), suffix)
-            rec = {k: val for k, val in scene.items() if k not in ("image", "depth", "seg")}
-            rec.update(scene_id=f"{sid}{suffix}", camera=view_camera(scene["camera"], t),
-                       view={"of": sid, "window": t["window"], "quarter_turns": t["k"],
-                                                    "map": t["M"].tolist()})
-            writer.write_scene(rec, view_rgb, None if depth is None else apply_view(depth, t, nearest=True),
-                               apply_view(seg, t, nearest=True), recs)
-            new_scenes += 1
-            new_samples += len(recs)
+            for v in vs:
+                rng = np.random.default_rng([int(seed), zlib.crc32(sid.encode()), v])
+                t = view_transform(rng, (H, W), centres, aug)
+                view_rgb = colour_jitter(apply_view(rgb, t), rng, aug)
+                suffix = f"_a{v}"
+                recs = _view_samples(samples, t["M"], (H, W), suffix)
+                rec = {k: val for k, val in scene.items() if k not in ("image", "depth", "seg")}
+                rec.update(scene_id=f"{sid}{suffix}", camera=view_camera(scene["camera"], t),
+                           view={"of": sid, "window": t["window"], "quarter_turns": t["k"], "map": t["M"].tolist()})
+                writer.write_scene(rec, view_rgb, None if depth is None else apply_view(depth, t, nearest=True),
+                                   apply_view(seg, t, nearest=True), recs)
+                new_scenes += 1
+                new_samples += len(recs)
+                bar.update(1)
+        bar.close()
         counts = writer.counts
     return {"out_dir": str(out_root), "views": int(views), "scenes_written": new_scenes,
             "samples_written": new_samples, "scenes_total": counts["scenes"], "samples_total": counts["samples"],

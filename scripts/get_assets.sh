@@ -5,7 +5,8 @@
 # VERSION 1 (default) is the library the shipped default model was trained on (scripts/default_model.sh);
 # VERSION 2 adds more household items of the same catalogue, pybullet_data's and robosuite's objects;
 # VERSION 3 adds the YCB objects' textured Google 16k scans (elpis-lab/YCB_Dataset), 13 more catalogue items
-# and 3 more pybullet_data objects. Each version keeps every record and file of the one before.
+# and 3 more pybullet_data objects; VERSION 4 adds the OCRTOC challenge's scanned household objects
+# (ChenEating716/pybullet-URDF-models). Each version keeps every record and file of the one before.
 # Sources and licences: docs/formats.md, "Asset libraries".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +14,7 @@ OUT="${1:-assets}"
 VERSION="${2:-1}"
 SRC="${ASSET_SOURCES:-.asset_sources}"
 L=".venv/bin/lgdkit"
-case "$VERSION" in 1|2|3) ;; *) echo "get_assets.sh: VERSION must be 1, 2 or 3, not '$VERSION'" >&2; exit 2;; esac
+case "$VERSION" in 1|2|3|4) ;; *) echo "get_assets.sh: VERSION must be 1, 2, 3 or 4, not '$VERSION'" >&2; exit 2;; esac
 mkdir -p "$SRC"
 # 1. Debian's sweethome3d-furniture (1.8-1): 820 OBJ models in .sh3f catalogues, CC0 and CC-BY 3.0.
 if [ ! -d "$SRC/sweethome3d" ]; then
@@ -36,7 +37,7 @@ if [ "$VERSION" -ge 2 ]; then
     # 4. pybullet_data: ships with the pybullet wheel already installed in .venv (zlib licence).
     EXTRA=(--library-version "$VERSION" --robosuite "$SRC/robosuite"
            --pybullet-data "$(.venv/bin/python -c 'import pybullet_data; print(pybullet_data.getDataPath())')")
-    if [ "$VERSION" = 3 ]; then
+    if [ "$VERSION" -ge 3 ]; then
         # 5. YCB Google 16k scans with textures and CoACD convex parts: github.com/elpis-lab/YCB_Dataset at
         #    commit b7d8884 (repository MIT; the YCB meshes CC-BY 4.0). About 150 MB.
         if [ ! -d "$SRC/YCB_Dataset" ]; then
@@ -45,10 +46,21 @@ if [ "$VERSION" -ge 2 ]; then
         fi
         EXTRA+=(--ycb16k "$SRC/YCB_Dataset/ycb")
     fi
+    if [ "$VERSION" = 4 ]; then
+        # 6. OCRTOC's scanned objects (ocrtoc_materials, BSD; the YCB ones CC-BY 4.0) for pybullet:
+        #    github.com/ChenEating716/pybullet-URDF-models at commit 6428163 (repository MIT). About 300 MB; its
+        #    largest texture images are absent from some snapshots (flat colours replace them).
+        if [ ! -d "$SRC/pybullet-URDF-models" ]; then
+            git clone -q https://github.com/ChenEating716/pybullet-URDF-models "$SRC/pybullet-URDF-models"
+            git -C "$SRC/pybullet-URDF-models" checkout -q 64281636cc8293180280023d2ff8d49daaeac1c6
+        fi
+        EXTRA+=(--ocrtoc "$SRC/pybullet-URDF-models/urdf_models/models")
+    fi
     # The previous version's library beside it lends its V-HACD parts to the identical meshes (REUSE=DIR to
-    # name another): assets for version 2, assets_v2 for version 3.
+    # name another): assets for version 2, assets_v2 for version 3, assets_v3 for version 4.
     DEFAULT_REUSE=assets
     [ "$VERSION" = 3 ] && DEFAULT_REUSE=assets_v2
+    [ "$VERSION" = 4 ] && DEFAULT_REUSE=assets_v3
     REUSE="${REUSE:-$DEFAULT_REUSE}"
     if [ -f "$REUSE/assets.json" ] && [ "$(realpath "$REUSE")" != "$(realpath -m "$OUT")" ]; then
         EXTRA+=(--reuse-collisions "$REUSE")

@@ -646,3 +646,86 @@ def test_v3_sources_missing_or_corrupt_are_one_line(tmp_path, capsys):
     with pytest.raises(DataFormatError, match="textured_coacd_1.stl is not an STL file"):
         build_library(tmp_path / "out", ycb16k=ycb16k, version=3, progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def _v4_sources(tmp: Path) -> Path:
+    """Small stand-ins for ChenEating716/pybullet-URDF-models: a glue bottle with its texture image, a mug
+    whose texture image the snapshot lacks (its MTL names it), both with a collision file of two parts, and a
+    book holder scanned longer than ``MAX_SIZE_M``."""
+    root = tmp / "pybullet-URDF-models" / "urdf_models" / "models"
+    far = CUBE.replace("v -0.03", "v 0.07").replace("v 0.03", "v 0.1")
+    shifted = "\n".join(f"f {' '.join(str(int(i) + 8) for i in ln.split()[1:])}" if ln.startswith("f ") else ln
+                        for ln in far.splitlines())
+    uv_cube = "vt 0.2 0.2\nvt 0.8 0.2\nvt 0.5 0.8\n" + "\n".join(
+        "f " + " ".join(f"{i}/{1 + k % 3}" for k, i in enumerate(ln.split()[1:])) if ln.startswith("f ") else ln
+        for ln in CUBE.splitlines()) + "\n"
+    for name, tex in (("glue_1", True), ("mug", False)):
+        d = root / name
+        d.mkdir(parents=True)
+        if tex:
+            cv2.imwrite(str(d / "texture_map.jpg"), np.full((32, 32, 3), (200, 60, 30), np.uint8))  # BGR blue
+        (d / "textured.obj.mtl").write_text("newmtl material_0\nKd 1 1 1\nmap_Kd texture_map.jpg\n")
+        (d / "textured.obj").write_text("mtllib textured.obj.mtl\nusemtl material_0\n" + uv_cube)
+        (d / "collision.obj").write_text(CUBE + shifted + "\n")
+    d = root / "book_holder_2"
+    d.mkdir()
+    (d / "textured.obj").write_text("\n".join(f"v {x} {y} {z}" for x in (-.05, .05) for y in (-.12, .12)
+                                              for z in (0, .32)) + CUBE[CUBE.index("\nf "):])
+    (d / "collision.obj").write_text(CUBE)
+    return root.parent.parent
+
+
+def test_v4_imports_ocrtoc_scans_with_their_parts_licence_and_flat_colour_for_an_absent_texture(tmp_path, capsys):
+    import pybullet as pb
+
+    from lgdkit.cli import main
+    from lgdkit.scene import asset_import as ai
+    from lgdkit.scene.asset_import import build_library
+
+    src = _v4_sources(tmp_path)
+    with pytest.raises(InputError, match="library version 4"):
+        build_library(tmp_path / "lib", ocrtoc=src, version=3, progress=False)
+    build_library(tmp_path / "lib", ocrtoc=src, version=4, progress=False)
+    lib = tmp_path / "lib"
+    recs = {a["id"]: a for a in json.loads((lib / "assets.json").read_text())["assets"]}
+    assert set(recs) == {"ocrtoc_glue_1", "ocrtoc_mug", "ocrtoc_book_holder_2"}
+    glue, mug, holder = recs["ocrtoc_glue_1"], recs["ocrtoc_mug"], recs["ocrtoc_book_holder_2"]
+    assert (glue["category"], glue["licence"], glue["color"]) == ("glue", "BSD", "blue")  # its own texture
+    assert (mug["licence"], mug["author"], mug["mass_kg"]) == ("CC-BY-4.0", "OCRTOC (YCB)", 0.118)
+    assert mug["color"] == "red"  # the table's colour: the MTL names a texture the snapshot lacks
+    assert np.allclose(glue["size_m"], (0.06, 0.04, 0.05), atol=1e-4)  # metres as scanned
+    assert max(holder["size_m"]) == pytest.approx(ai.MAX_SIZE_M, abs=1e-3)  # 32 cm scaled down
+    assert "BSD" in (lib / glue["licence_file"]).read_text()
+    client = pb.connect(pb.DIRECT)
+    try:  # the source's two convex parts stay two hulls
+        shape = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(lib / "meshes" / "ocrtoc_mug" / "collision.obj"),
+                                        physicsClientId=client)
+        body = pb.createMultiBody(0, shape, physicsClientId=client)
+        assert len(pb.getCollisionShapeData(body, -1, physicsClientId=client)) == 2
+    finally:
+        pb.disconnect(client)
+    assert main(["data", "assets", "check", str(lib)]) == 0
+    assert json.loads(capsys.readouterr().out)["version"] == 4
+    (tmp_path / "empty").mkdir()
+    assert main(["data", "assets", "build", str(tmp_path / "out"), "--library-version", "4",
+                 "--ocrtoc", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds none of the OCRTOC folders" in err[0]
+
+
+def test_v4_item_table_keeps_one_noun_per_category_and_a_third_unseen():
+    from lgdkit.scene import asset_import as ai
+    from lgdkit.scene.objects import CATEGORIES
+
+    rows = [(c, n) for c, n, *_ in ai.OCRTOC_ITEMS.values()] + [(c, n) for c, n, _ in ai.YCB16K_ITEMS.values()]
+    rows += [(c, n) for t in (ai.SH3D_ITEMS_V2, ai.SH3D_ITEMS_V3, ai.PYBULLET_ITEMS, ai.PYBULLET_ITEMS_V3,
+                              ai.ROBOSUITE_ITEMS) for c, n, *_ in t.values()]
+    rows += list(ai.SH3D_ITEMS.values()) + [(c, n) for c, n, *_ in ai.YCB_ITEMS.values()]
+    nouns: dict[str, set] = {}
+    for c, n in rows:
+        nouns.setdefault(c, set()).add(CATEGORIES[c].noun if c in CATEGORIES else n)
+    assert all(len(v) == 1 for v in nouns.values()), {c: v for c, v in nouns.items() if len(v) > 1}
+    assert ai.OCRTOC_YCB <= set(ai.OCRTOC_ITEMS)
+    assert all(0.001 <= m <= 20 and all(0 <= x <= 1 for x in rgb) for *_, m, rgb in ai.OCRTOC_ITEMS.values())
+    cats = {c for c, _ in rows}
+    assert sum(ai.category_split_of(c) == "new" for c in cats) / len(cats) >= 0.30

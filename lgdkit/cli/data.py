@@ -108,11 +108,14 @@ def register(sub, verb: str, help_text: str) -> None:
                     help="unpacked robosuite wheel or its models/assets/objects folder (library version 2 or 3)")
     ab.add_argument("--ycb16k", metavar="DIR", default=None,
                     help="the YCB Google 16k scans of elpis-lab/YCB_Dataset (its ycb/ folder; library version 3)")
-    ab.add_argument("--library-version", type=int, default=1, choices=(1, 2, 3), metavar="{1,2,3}",
+    ab.add_argument("--ocrtoc", metavar="DIR", default=None,
+                    help="the OCRTOC scans of ChenEating716/pybullet-URDF-models (its urdf_models/models/ folder; "
+                         "library version 4)")
+    ab.add_argument("--library-version", type=int, default=1, choices=(1, 2, 3, 4), metavar="{1,2,3,4}",
                     help="which item tables to import: 1 (default) is the library the default model was "
                          "trained on, 2 adds 72 more household items and the pybullet_data and robosuite "
                          "sources, 3 adds 13 more catalogue items, 3 pybullet_data objects and the ycb16k "
-                         "source (docs/formats.md, 'Asset libraries')")
+                         "source, 4 adds the ocrtoc source (docs/formats.md, 'Asset libraries')")
     ab.add_argument("--reuse-collisions", metavar="LIBRARY", default=None,
                     help="an existing asset library: meshes byte-identical to one of its own take its collision "
                          "mesh instead of running V-HACD again (a version-2 build next to a version-1 library)")
@@ -215,7 +218,7 @@ def run_assets_build(args) -> int:
 
     summary = build_library(args.out, sweethome3d=args.sweethome3d, ycb=args.ycb, pybullet_data=args.pybullet_data,
                             robosuite=args.robosuite, version=args.library_version,
-                            reuse_collisions=args.reuse_collisions, ycb16k=args.ycb16k)
+                            reuse_collisions=args.reuse_collisions, ycb16k=args.ycb16k, ocrtoc=args.ocrtoc)
     print_json(summary)
     print(f"next: lgdkit data generate data/real --scenes 200 --assets {args.out}")
     return 0

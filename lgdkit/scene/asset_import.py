@@ -16,9 +16,14 @@ Sources (each read from a local folder; nothing is downloaded here, ``scripts/ge
 - ``ycb16k`` (library version 3): the YCB objects' Google 16k scans with their photographic textures, as
   packaged by the GitHub repository elpis-lab/YCB_Dataset (MIT; the meshes CC-BY 4.0), ``YCB16K_ITEMS``, with
   the repository's convex parts (CoACD, STL) as collision shape.
+- ``ocrtoc`` (library version 4): the scanned household objects of the OCRTOC challenge (``ocrtoc_materials``,
+  BSD by its package.xml), as packaged for pybullet by the GitHub repository ChenEating716/pybullet-URDF-models
+  (MIT), ``OCRTOC_ITEMS``, with the source's convex parts as collision shape. Where the snapshot lacks a texture
+  image (its large files are absent), the object gets a flat colour from the table.
 
 Library versions: 1 is the library the default model was trained on; 2 adds ``SH3D_ITEMS_V2`` and the
-pybullet_data and robosuite sources; 3 adds ``SH3D_ITEMS_V3``, ``PYBULLET_ITEMS_V3`` and the ``ycb16k`` source.
+pybullet_data and robosuite sources; 3 adds ``SH3D_ITEMS_V3``, ``PYBULLET_ITEMS_V3`` and the ``ycb16k`` source;
+4 adds the ``ocrtoc`` source.
 A record of an earlier version is the same in a later one (ids, sizes, splits), and every category's split is
 fixed by ``category_split_of`` whatever else a library holds.
 
@@ -305,6 +310,92 @@ YCB16K_LICENCE = ("YCB object and model set (Calli et al. 2015; https://www.ycbb
                   "and textures under CC BY 4.0, as packaged by github.com/elpis-lab/YCB_Dataset (commit "
                   "b7d8884aff05a801df77486fbc87ebdc7716b309; textures resized to 1024 px, convex parts by CoACD; "
                   "repository licence MIT, Copyright (c) 2025 Elpis Lab).\n")
+
+# Library version 4: the OCRTOC objects of ChenEating716/pybullet-URDF-models (folder below its
+# ``urdf_models/models``: textured.obj, its MTL and texture image, collision.obj of convex parts) -> (category,
+# noun, mass kg, flat colour RGB 0..1 used where the snapshot lacks the texture image). Real size as scanned
+# (metres, z up); a scan longer than ``MAX_SIZE_M`` is scaled down to it. The source's masses are all 0.1 kg
+# placeholders: these are the YCB list's where the object is a YCB one, else a real object's of that kind.
+# ``OCRTOC_YCB`` are YCB objects (CC BY 4.0): all but the small clamp are objects version 3 has from YCB's own
+# scans (another mesh of one physical object, counted apart in docs/formats.md).
+_RED, _BLACK, _WHITE, _GREY = (0.78, 0.12, 0.10), (0.08, 0.08, 0.09), (0.92, 0.92, 0.90), (0.6, 0.6, 0.62)
+OCRTOC_ITEMS = {
+    "black_marker": ("marker", "marker", 0.015, _BLACK), "blue_marker": ("marker", "marker", 0.015, (0.1, 0.2, 0.7)),
+    "red_marker": ("marker", "marker", 0.015, _RED), "large_marker": ("marker", "marker", 0.016, _BLACK),
+    "small_marker": ("marker", "marker", 0.01, _BLACK),
+    "bleach_cleanser": ("detergent_bottle", "bleach bottle", 1.131, _WHITE),
+    "blue_moon": ("laundry_detergent", "detergent bottle", 1.0, (0.8, 0.15, 0.15)),
+    "blue_cup": ("cup", "cup", 0.15, (0.3, 0.45, 0.7)), "green_cup": ("cup", "cup", 0.15, (0.3, 0.6, 0.3)),
+    "orange_cup": ("cup", "cup", 0.15, (0.95, 0.55, 0.15)), "yellow_cup": ("cup", "cup", 0.15, (0.95, 0.85, 0.2)),
+    "mug": ("mug", "mug", 0.118, _RED),
+    "blue_plate": ("plate", "plate", 0.3, (0.25, 0.35, 0.7)), "grey_plate": ("plate", "plate", 0.3, _GREY),
+    "plate": ("plate", "plate", 0.279, _RED), "doraemon_plate": ("plate", "plate", 0.2, (0.3, 0.6, 0.9)),
+    **{f"round_plate_{k}": ("plate", "plate", 0.2, c) for k, c in
+       zip((1, 2, 3, 4), (_WHITE, (0.85, 0.8, 0.65), (0.35, 0.55, 0.75), (0.55, 0.7, 0.45)))},
+    **{f"square_plate_{k}": ("plate", "plate", 0.2, c) for k, c in
+       zip((1, 2, 3, 4), (_WHITE, (0.2, 0.2, 0.22), (0.75, 0.35, 0.3), (0.4, 0.5, 0.7)))},
+    "bowl": ("bowl", "bowl", 0.147, _RED), "doraemon_bowl": ("bowl", "bowl", 0.15, (0.3, 0.6, 0.9)),
+    "green_bowl": ("bowl", "bowl", 0.15, (0.3, 0.6, 0.3)), "yellow_bowl": ("bowl", "bowl", 0.15, (0.95, 0.85, 0.2)),
+    **{f"book_{k}": ("book", "book", 0.45, c) for k, c in
+       zip(range(1, 7), ((0.2, 0.3, 0.6), (0.7, 0.2, 0.15), (0.9, 0.85, 0.7), (0.15, 0.45, 0.3),
+                         (0.85, 0.6, 0.2), (0.3, 0.3, 0.32)))},
+    **{f"book_holder_{k}": ("book_stand", "book stand", 0.3, c) for k, c in
+       zip((1, 2, 3), (_GREY, _GREY, (0.55, 0.4, 0.25)))},
+    "clear_box_2": ("storage_box", "plastic box", 0.2, (0.85, 0.87, 0.9)),
+    "conditioner": ("conditioner", "conditioner bottle", 0.4, _WHITE),
+    "shampoo": ("shampoo", "shampoo bottle", 0.4, (0.85, 0.8, 0.7)),
+    "correction_fluid": ("correction_fluid", "correction fluid", 0.02, _WHITE),
+    "cracker_box": ("box", "box", 0.411, (0.8, 0.15, 0.1)), "gelatin_box": ("box", "box", 0.097, (0.8, 0.15, 0.15)),
+    "pudding_box": ("box", "box", 0.187, (0.55, 0.35, 0.2)), "sugar_box": ("box", "box", 0.514, (0.95, 0.9, 0.5)),
+    "extra_large_clamp": ("clamp", "clamp", 0.202, (0.9, 0.55, 0.1)),
+    "large_clamp": ("clamp", "clamp", 0.125, (0.9, 0.55, 0.1)),
+    "medium_clamp": ("clamp", "clamp", 0.059, (0.9, 0.55, 0.1)),
+    "small_clamp": ("clamp", "clamp", 0.019, (0.9, 0.55, 0.1)),
+    "flat_screwdriver": ("screwdriver", "screwdriver", 0.098, _BLACK),
+    "phillips_screwdriver": ("screwdriver", "screwdriver", 0.097, _BLACK),
+    "fork": ("fork", "fork", 0.034, _RED), "knife": ("knife", "knife", 0.031, _RED),
+    "spoon": ("spoon", "spoon", 0.03, _RED),
+    "glue_1": ("glue", "glue", 0.04, _WHITE), "glue_2": ("glue", "glue", 0.05, _WHITE),
+    "lipton_tea": ("tea_box", "tea box", 0.1, (0.95, 0.8, 0.1)),
+    "orion_pie": ("snack_box", "snack box", 0.2, _RED),
+    "mini_claw_hammer_1": ("hammer", "hammer", 0.3, _BLACK),
+    "pen_container_1": ("pen_holder", "pen holder", 0.1, (0.3, 0.3, 0.32)),
+    "pitcher": ("pitcher", "pitcher", 0.178, (0.2, 0.4, 0.8)),
+    "plastic_apple": ("apple", "apple", 0.068, _RED), "plastic_banana": ("banana", "banana", 0.066, (0.93, 0.8, 0.2)),
+    "plastic_lemon": ("lemon", "lemon", 0.029, (0.95, 0.85, 0.2)),
+    "plastic_orange": ("orange", "orange", 0.047, (0.95, 0.5, 0.1)),
+    "plastic_peach": ("peach", "peach", 0.033, (0.95, 0.6, 0.4)),
+    "plastic_pear": ("pear", "pear", 0.049, (0.65, 0.75, 0.2)),
+    "plastic_plum": ("plum", "plum", 0.025, (0.45, 0.1, 0.3)),
+    "plastic_strawberry": ("strawberry", "strawberry", 0.018, (0.8, 0.1, 0.1)),
+    "plate_holder": ("dish_rack", "dish rack", 0.3, _GREY),
+    "poker_1": ("playing_cards", "playing cards", 0.1, (0.85, 0.2, 0.2)),
+    "potato_chip_1": ("can", "can", 0.205, _RED), "potato_chip_2": ("can", "can", 0.205, (0.2, 0.5, 0.25)),
+    "power_drill": ("drill", "power drill", 0.895, (0.1, 0.45, 0.65)),
+    "remote_controller_1": ("remote", "remote control", 0.1, _BLACK),
+    "remote_controller_2": ("remote", "remote control", 0.12, _BLACK),
+    "repellent": ("spray_can", "spray can", 0.2, (0.2, 0.5, 0.25)),
+    "scissors": ("scissors", "scissors", 0.082, (0.15, 0.35, 0.75)),
+    "soap": ("soap", "bar of soap", 0.1, _WHITE), "soap_dish": ("soap_dish", "soap dish", 0.1, _WHITE),
+    "stapler_1": ("stapler", "stapler", 0.1, _BLACK), "stapler_2": ("stapler", "stapler", 0.06, _BLACK),
+    "suger_1": ("jar", "jar", 0.2, _WHITE), "suger_2": ("jar", "jar", 0.2, _WHITE),
+    "toothpaste_1": ("toothpaste", "toothpaste", 0.1, _WHITE),
+}
+OCRTOC_YCB = frozenset({
+    "bleach_cleanser", "mug", "plate", "bowl", "cracker_box", "gelatin_box", "pudding_box", "sugar_box",
+    "extra_large_clamp", "large_clamp", "medium_clamp", "small_clamp", "flat_screwdriver", "phillips_screwdriver",
+    "fork", "knife", "spoon", "large_marker", "pitcher", "plastic_apple", "plastic_banana", "plastic_lemon",
+    "plastic_orange", "plastic_peach", "plastic_pear", "plastic_plum", "plastic_strawberry", "power_drill",
+    "scissors"})
+
+OCRTOC_LICENCE = ("Open Cloud Robot Table Organization Challenge (OCRTOC, Liu et al. 2021, http://www.ocrtoc.org) "
+                  "object models, from the ocrtoc_materials package of github.com/OCRTOC/OCRTOC_software_package "
+                  "(its package.xml at commit 5a1a573: <license>BSD</license>; the YCB objects among them are CC BY "
+                  "4.0, "
+                  "https://www.ycbbenchmarks.com/), as packaged for pybullet by "
+                  "github.com/ChenEating716/pybullet-URDF-models (commit 6428163; repository licence MIT, "
+                  "Copyright (c) 2021 Chen Yiting, which claims no copyright on the model files). Textures "
+                  "resized to 512 px; where the snapshot lacks a texture image, a flat colour.\n")
 
 # A category first named in a later library version goes to the unseen split ("new") when the first byte
 # of SHA-256("lgdkit-split:" + category) is below this (35 % of the byte range): deterministic, independent
@@ -776,14 +867,15 @@ def _collision_cache(library) -> dict[str, Path]:
 
 
 def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robosuite=None, version: int = 1,
-                  reuse_collisions=None, progress: bool = True, ycb16k=None) -> dict:
+                  reuse_collisions=None, progress: bool = True, ycb16k=None, ocrtoc=None) -> dict:
     """Import the named sources into an asset library at ``out_dir`` (written atomically: a temporary folder
     renamed at the end); returns the library's summary.
 
     ``version`` picks the item tables: 1 is the library the default model was trained on (``SH3D_ITEMS``,
     ``YCB_ITEMS``); 2 adds ``SH3D_ITEMS_V2`` and the ``pybullet_data`` / ``robosuite`` sources; 3 adds
     ``SH3D_ITEMS_V3``, ``PYBULLET_ITEMS_V3`` and the ``ycb16k`` source (elpis-lab/YCB_Dataset's ``ycb``
-    folder). The records an earlier version writes are the same in a later one (same ids, sizes, splits).
+    folder); 4 adds the ``ocrtoc`` source (ChenEating716/pybullet-URDF-models' ``urdf_models/models`` folder).
+    The records an earlier version writes are the same in a later one (same ids, sizes, splits).
 
     ``reuse_collisions`` names an existing library: an asset whose ``visual.obj`` is byte-identical to one
     of its meshes takes that mesh's ``collision.obj`` instead of running V-HACD again (the same input gives
@@ -799,7 +891,9 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
                          "--library-version 2.")
     if version < 3 and ycb16k is not None:
         raise InputError("the ycb16k source belongs to library version 3: add --library-version 3.")
-    if sweethome3d is None and ycb is None and pybullet_data is None and robosuite is None and ycb16k is None:
+    if version < 4 and ocrtoc is not None:
+        raise InputError("the ocrtoc source belongs to library version 4: add --library-version 4.")
+    if all(x is None for x in (sweethome3d, ycb, pybullet_data, robosuite, ycb16k, ocrtoc)):
         raise InputError("name at least one source: --sweethome3d DIR and/or --ycb DIR (scripts/get_assets.sh).")
     out = Path(out_dir).absolute()
     if out.exists() and not (out / INDEX_FILE).is_file():
@@ -851,6 +945,18 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
             raise InputError(f"--ycb16k {ycb16k} holds none of the YCB folders ({', '.join(list(YCB16K_ITEMS)[:3])}"
                              ", ... with textured.obj; scripts/get_assets.sh clones elpis-lab/YCB_Dataset).")
         jobs += [("ycb16k", (root, n)) for n in found]
+    if ocrtoc is not None:
+        root = Path(ocrtoc)
+        for sub in ("urdf_models/models", "models"):  # the repository's root or its package folder
+            if (root / sub).is_dir():
+                root = root / sub
+                break
+        found = [n for n in OCRTOC_ITEMS if (root / n / "textured.obj").is_file()]
+        if not found:
+            raise InputError(f"--ocrtoc {ocrtoc} holds none of the OCRTOC folders ({', '.join(list(OCRTOC_ITEMS)[:3])}"
+                             ", ... with textured.obj; scripts/get_assets.sh clones "
+                             "ChenEating716/pybullet-URDF-models).")
+        jobs += [("ocrtoc", (root, n)) for n in found]
     cache = _collision_cache(reuse_collisions) if reuse_collisions is not None else {}
     bar = progress_bar(total=len(jobs), desc="assets", **({} if progress else {"disable": True}))
     seen_ids: set[str] = set()
@@ -957,6 +1063,20 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
             parts = [read_stl(f) for f in stls] or None
             aid = _safe_id(f"ycb16k_{n}")
             lic_short, author, name = "CC-BY-4.0", "YCB (Calli et al.), packaged by elpis-lab", n
+        elif source == "ocrtoc":
+            root, n = job
+            lic_name, first_v3 = "ocrtoc", True
+            (tmp / "LICENSES" / "ocrtoc.txt").write_text(OCRTOC_LICENCE)
+            category, noun, mass, rgb = OCRTOC_ITEMS[n]
+            mesh = ObjMesh(root / n / "textured.obj")
+            flat = None if any(m.get("map") is not None for m in mesh.materials.values()) else rgb
+            # metres and z up as scanned: centred, and a scan longer than MAX_SIZE_M scaled down to it.
+            T = _normalise(mesh.v, np.eye(3), np.full(3, min(1.0, MAX_SIZE_M / max(np.ptp(mesh.v, 0).max(), 1e-9))))
+            col = root / n / "collision.obj"
+            parts = connected_parts(ObjMesh(col)) if col.is_file() else None
+            aid = _safe_id(f"ocrtoc_{n}")
+            lic_short = "CC-BY-4.0" if n in OCRTOC_YCB else "BSD"
+            author, name = "OCRTOC (YCB)" if n in OCRTOC_YCB else "OCRTOC", n
         base, k = aid, 2
         while aid in seen_ids:
             aid, k = f"{base}_{k}", k + 1

@@ -1,10 +1,13 @@
-// lgd_runner: run an lgdkit TorchScript export on one image, without Python.
+// lgd_runner: run an lgdkit export on one image, without Python.
 //
-//   lgd_runner MODEL.ts IMAGE "PROMPT" [--seed N] [--top-k N] [--threads N] [--runs N [--warmup N]]
+//   lgd_runner MODEL.ts|MODEL.pt2 IMAGE "PROMPT" [--seed N] [--top-k N] [--threads N] [--runs N [--warmup N]]
 //
 // Loads the artifact written by `lgdkit export` with libtorch, reads IMAGE (binary PPM/PGM always; PNG, JPEG,
 // BMP, TIFF, ... too when built with OpenCV), calls forward(image uint8 [H, W, 3], prompt, seed) -> [K, 6]
-// and prints one JSON line in the format of `lgdkit detect --json`:
+// and prints one JSON line in the format of `lgdkit detect --json`. A TorchScript export (.ts) is one module
+// with that forward. An AOTInductor package (.pt2, `lgdkit export --format pt2`) holds two compiled programs,
+// text and query, and a scripted frontend (the tokenizer, the letterbox and the mapping back to the original
+// pixels, lgdkit.export_pt2.Frontend); the runner chains them as lgdkit's Pt2Predictor does. Its output:
 //   {"source": IMAGE, "prompt": ..., "model": MODEL.ts, "grasps": [{"x", "y", "w", "h", "theta", "score"}...],
 //    "timing_ms": {...}}
 // Grasps are in the original image's pixels, best first. Errors a user can cause print one line on stderr
@@ -15,6 +18,8 @@
 // encoded once (encode_prompt): "latency_ms" gets their p50 / p95 (the percentiles of `lgdkit bench latency`).
 
 #include <ATen/Parallel.h>
+#include <caffe2/serialize/inline_container.h>
+#include <torch/csrc/inductor/aoti_package/model_package_loader.h>
 #include <torch/script.h>
 
 #include <algorithm>
@@ -26,6 +31,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -296,6 +302,151 @@ std::string p50_p95(const std::vector<double>& xs) {
   return "{\"p50\": " + ms(percentile(xs, 0.5)) + ", \"p95\": " + ms(percentile(xs, 0.95)) + "}";
 }
 
+// ---- the two kinds of export ------------------------------------------------------------------------------
+
+// forward(image, prompt, seed) -> [K, 6], and the same query with the prompt encoded once (timing mode).
+struct Model {
+  virtual ~Model() = default;
+  virtual torch::Tensor forward(const torch::Tensor& image, const std::string& prompt, int64_t seed) = 0;
+  // The prompt's token states and mask, then the query from them; false where the export cannot split them.
+  virtual bool encode(const std::string& prompt, torch::Tensor& tokens, torch::Tensor& mask) = 0;
+  virtual void infer_tokens(const torch::Tensor& image, const torch::Tensor& tokens, const torch::Tensor& mask,
+                            int64_t seed) = 0;
+};
+
+struct TorchScriptModel : Model {
+  torch::jit::Module module;
+
+  explicit TorchScriptModel(const std::string& path) {
+    torch::jit::ExtraFilesMap extra{{"config.json", ""}, {"lgdkit_version.txt", ""}};
+    try {
+      module = torch::jit::load(path, torch::kCPU, extra);
+    } catch (const c10::Error&) {
+      throw UserError(path + " is not a TorchScript file (corrupted, or not written by `lgdkit export`).");
+    }
+    if (extra["lgdkit_version.txt"].empty() || extra["config.json"].empty()) {
+      throw UserError(path + " is not an lgdkit export (no config.json / lgdkit_version.txt inside).");
+    }
+    module.eval();
+  }
+  torch::Tensor forward(const torch::Tensor& image, const std::string& prompt, int64_t seed) override {
+    return module.forward({image, prompt, seed}).toTensor();
+  }
+  bool encode(const std::string& prompt, torch::Tensor& tokens, torch::Tensor& mask) override {
+    if (!module.find_method("encode_prompt") || !module.find_method("infer_tokens")) return false;
+    const auto enc = module.get_method("encode_prompt")({prompt}).toTuple();
+    tokens = enc->elements()[0].toTensor();
+    mask = enc->elements()[1].toTensor();
+    return true;
+  }
+  void infer_tokens(const torch::Tensor& image, const torch::Tensor& tokens, const torch::Tensor& mask,
+                    int64_t seed) override {
+    module.get_method("infer_tokens")({image, tokens, mask, seed});
+  }
+};
+
+std::string base64_decode(const std::string& in) {
+  static const std::string abc = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  out.reserve(in.size() / 4 * 3);
+  uint32_t acc = 0;
+  int bits = 0;
+  for (char c : in) {
+    if (c == '=') break;
+    const auto v = abc.find(c);
+    if (v == std::string::npos) {
+      if (std::isspace(static_cast<unsigned char>(c))) continue;
+      throw std::invalid_argument("not base64");
+    }
+    acc = (acc << 6) | static_cast<uint32_t>(v);
+    bits += 6;
+    if (bits >= 8) {
+      bits -= 8;
+      out += static_cast<char>((acc >> bits) & 0xFF);
+    }
+  }
+  return out;
+}
+
+constexpr const char* kFrontendRecord = "extra/frontend.ts.b64";  // lgdkit.export_pt2.FRONTEND_FILE
+
+struct Pt2Model : Model {
+  torch::jit::Module frontend;
+  std::unique_ptr<torch::inductor::AOTIModelPackageLoader> text, query;
+  bool has_text = true;
+
+  Pt2Model(const std::string& path, int64_t threads) {
+    std::string b64;
+    try {
+      caffe2::serialize::PyTorchStreamReader reader(path);
+      if (!reader.hasRecord(kFrontendRecord)) {
+        throw UserError(path + " has no C++ frontend (" + kFrontendRecord + "): an lgdkit pt2 export from "
+                        "before the runner read them, or not one at all; re-export it with `lgdkit export "
+                        "--format pt2`.");
+      }
+      const auto rec = reader.getRecord(kFrontendRecord);
+      b64.assign(static_cast<const char*>(std::get<0>(rec).get()), std::get<1>(rec));
+    } catch (const c10::Error&) {
+      throw UserError(path + " is not a PT2 package (a corrupt or foreign file).");
+    }
+    try {
+      std::istringstream ts(base64_decode(b64));
+      frontend = torch::jit::load(ts, torch::kCPU);
+    } catch (const std::exception&) {
+      throw UserError(path + ": its C++ frontend (" + kFrontendRecord + ") does not load; re-export it.");
+    }
+    frontend.eval();
+    has_text = frontend.get_method("text_program")({}).toBool();
+    const int64_t compiled = frontend.get_method("threads")({}).toInt();
+    if (threads > 0 && threads != compiled) {
+      std::cerr << "lgd_runner: warning: " << path << " was compiled for " << compiled << " threads; --threads "
+                << threads << " does not change its kernels (re-export it with --threads " << threads << ")"
+                << std::endl;
+    }
+    if (threads <= 0) at::set_num_threads(static_cast<int>(compiled));
+    try {
+      if (has_text) text = std::make_unique<torch::inductor::AOTIModelPackageLoader>(path, "text");
+      query = std::make_unique<torch::inductor::AOTIModelPackageLoader>(path, "query");
+    } catch (const c10::Error& e) {
+      const std::string msg = e.what_without_backtrace();
+      throw UserError(path + ": its compiled programs do not load (" + msg.substr(0, msg.find('\n')) +
+                      "); a pt2 package needs the torch version that compiled it.");
+    }
+  }
+  bool encode(const std::string& prompt, torch::Tensor& tokens, torch::Tensor& mask) override {
+    if (!has_text) {
+      const auto none = frontend.get_method("no_text_tokens")({}).toTuple();
+      tokens = none->elements()[0].toTensor();
+      mask = none->elements()[1].toTensor();
+      return true;
+    }
+    const torch::Tensor ids = frontend.get_method("tokenize")({prompt}).toTensor();
+    tokens = text->run({ids})[0];
+    mask = torch::ones(ids.sizes(), torch::kBool);
+    return true;
+  }
+  torch::Tensor query_grasps(const torch::Tensor& image, const torch::Tensor& tokens, const torch::Tensor& mask,
+                             int64_t seed) {
+    const auto prep = frontend.get_method("prepare")({image}).toTuple();
+    const auto out = query->run({prep->elements()[0].toTensor(), tokens, mask,
+                                 torch::scalar_tensor(seed, torch::kLong)});
+    return frontend.get_method("finish")({out[0], prep->elements()[1], image.size(0), image.size(1)}).toTensor();
+  }
+  torch::Tensor forward(const torch::Tensor& image, const std::string& prompt, int64_t seed) override {
+    torch::Tensor tokens, mask;
+    encode(prompt, tokens, mask);
+    return query_grasps(image, tokens, mask, seed);
+  }
+  void infer_tokens(const torch::Tensor& image, const torch::Tensor& tokens, const torch::Tensor& mask,
+                    int64_t seed) override {
+    query_grasps(image, tokens, mask, seed);
+  }
+};
+
+bool ends_with(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
 int64_t parse_int(const std::string& flag, const char* value) {
   char* end = nullptr;
   const long long v = std::strtoll(value, &end, 10);
@@ -309,7 +460,7 @@ int run(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "-h" || a == "--help") {
-      std::cout << "usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
+      std::cout << "usage: lgd_runner MODEL.ts|MODEL.pt2 IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
                    "[--runs N [--warmup N]]\n";
       return 0;
     }
@@ -323,7 +474,7 @@ int run(int argc, char** argv) {
     }
   }
   if (positional.size() != 3) {
-    throw UserError("usage: lgd_runner MODEL.ts IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
+    throw UserError("usage: lgd_runner MODEL.ts|MODEL.pt2 IMAGE \"PROMPT\" [--seed N] [--top-k N] [--threads N] "
                     "[--runs N [--warmup N]]");
   }
   const std::string& model_path = positional[0];
@@ -341,17 +492,12 @@ int run(int argc, char** argv) {
 
   auto t0 = std::chrono::steady_clock::now();
   if (!std::ifstream(model_path, std::ios::binary)) throw UserError("model file not found: " + model_path);
-  torch::jit::ExtraFilesMap extra{{"config.json", ""}, {"lgdkit_version.txt", ""}};
-  torch::jit::Module module;
-  try {
-    module = torch::jit::load(model_path, torch::kCPU, extra);
-  } catch (const c10::Error&) {
-    throw UserError(model_path + " is not a TorchScript file (corrupted, or not written by `lgdkit export`).");
+  std::unique_ptr<Model> model;
+  if (ends_with(model_path, ".pt2")) {
+    model = std::make_unique<Pt2Model>(model_path, threads);
+  } else {
+    model = std::make_unique<TorchScriptModel>(model_path);
   }
-  if (extra["lgdkit_version.txt"].empty() || extra["config.json"].empty()) {
-    throw UserError(model_path + " is not an lgdkit export (no config.json / lgdkit_version.txt inside).");
-  }
-  module.eval();
   const double load_ms = ms_since(t0);
 
   t0 = std::chrono::steady_clock::now();
@@ -360,7 +506,7 @@ int run(int argc, char** argv) {
     c10::InferenceMode guard;
     torch::Tensor image = torch::from_blob(const_cast<uint8_t*>(img.rgb.data()), {img.height, img.width, 3},
                                            torch::kUInt8);
-    out = module.forward({image, prompt, seed}).toTensor();
+    out = model->forward(image, prompt, seed);
   }
   const double forward_ms = ms_since(t0);
   const double total_ms = ms_since(t_start);  // one query's figures, before any timing runs
@@ -369,14 +515,12 @@ int run(int argc, char** argv) {
     c10::InferenceMode guard;
     torch::Tensor image = torch::from_blob(const_cast<uint8_t*>(img.rgb.data()), {img.height, img.width, 3},
                                            torch::kUInt8);
-    const auto each = time_calls([&] { module.forward({image, prompt, seed}); }, warmup, runs);
+    const auto each = time_calls([&] { model->forward(image, prompt, seed); }, warmup, runs);
     latency = ", \"latency_ms\": {\"runs\": " + std::to_string(runs) + ", \"warmup\": " + std::to_string(warmup) +
               ", \"threads\": " + std::to_string(at::get_num_threads()) + ", \"prompt_each_call\": " + p50_p95(each);
-    if (module.find_method("encode_prompt") && module.find_method("infer_tokens")) {
-      const auto enc = module.get_method("encode_prompt")({prompt}).toTuple();
-      auto infer_tokens = module.get_method("infer_tokens");
-      const auto cached = time_calls(
-          [&] { infer_tokens({image, enc->elements()[0], enc->elements()[1], seed}); }, warmup, runs);
+    torch::Tensor tokens, mask;
+    if (model->encode(prompt, tokens, mask)) {
+      const auto cached = time_calls([&] { model->infer_tokens(image, tokens, mask, seed); }, warmup, runs);
       latency += ", \"cached_prompt\": " + p50_p95(cached);
     }
     latency += "}";

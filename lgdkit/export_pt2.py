@@ -15,8 +15,10 @@ arithmetic, so ``predict(seed=...)`` draws the noise the TorchScript export and 
 ``torch.export`` cannot take stays in Python, in :class:`Pt2Predictor`: the WordPiece tokenizer (over
 strings; its vocabulary travels in the package as ``vocab.txt``), the letterbox and the mapping back to the
 original pixels (the functions ``LGDCore`` uses: ``letterbox``, ``original_pixels``, ``attention_map``), so
-one query program serves every image size. The weights are frozen into the compiled programs (Inductor's
-``freezing``: prepacked convolutions and matmuls, measured faster: docs/benchmarks.md §5).
+one query program serves every image size. The same three, scripted, travel in the package too
+(``frontend.ts.b64``, :class:`Frontend`) for the C++ runner (``export/lgd_runner.cpp``), which has no Python.
+The weights are frozen into the compiled programs (Inductor's ``freezing``: prepacked convolutions and
+matmuls, measured faster: docs/benchmarks.md §5).
 
 Needs, at export time only, a C++ compiler (g++ or ``$CXX``) and a torch with ``torch.export`` and AOTInductor;
 loading needs the same torch version (the package's kernels are compiled against it).
@@ -31,6 +33,7 @@ import tempfile
 import time
 import zipfile
 from pathlib import Path
+from typing import Tuple
 
 import numpy as np
 import torch
@@ -38,11 +41,15 @@ from torch import Tensor, nn
 
 from lgdkit import __version__, jsonio
 from lgdkit.errors import InputError, ModelFileError, NotAvailableError
+from lgdkit.model.letterbox import letterbox
+from lgdkit.model.lgd import original_pixels
 
 log = logging.getLogger(__name__)
 FORMAT = "lgdkit-pt2/1"
 """``export.json``'s ``format`` of a package this module writes and reads."""
 EXTRA_FILES = ("config.json", "export.json", "vocab.txt", "lgdkit_version.txt")
+FRONTEND_FILE = "frontend.ts.b64"
+"""The extra file holding :class:`Frontend` as a TorchScript file, base64 (a PT2 archive's extra files are text)."""
 PT2_PRECISIONS = {"fp32": 1e-2, "bf16": 2.5}
 """Self-check tolerance (``grasp_set_distance`` of the package's grasps from its eager twin's, pixels) per
 precision. int8 is not offered: its dynamic quantisation (``quantize_dynamic``) does not go through
@@ -82,6 +89,69 @@ class QueryProgram(nn.Module):
         patches = self.core.encode_image(image)
         x0, scores, attn = self.core.sample(patches, tokens, mask, seed, self.steps, self.samples, False)
         return self.core.decode(x0[0], scores[0]), attn[0]
+
+
+class Frontend(nn.Module):
+    """What runs around the two compiled programs, scripted for a runner without Python (the C++ runner):
+    ``tokenize`` (the WordPiece tokenizer), ``prepare`` (the letterbox) and ``finish`` (the mapping back to the
+    original pixels), the very functions :class:`Pt2Predictor` calls, plus the package's settings."""
+
+    def __init__(self, tokenizer: nn.Module, image_size: int, has_text: bool, threads: int):
+        super().__init__()
+        self.tokenizer = tokenizer
+        self.S = int(image_size)
+        self.has_text = bool(has_text)
+        self.compiled_threads = int(threads)
+
+    def forward(self, prompt: str) -> Tensor:
+        return self.tokenize(prompt)
+
+    @torch.jit.export
+    def tokenize(self, prompt: str) -> Tensor:
+        """A prompt -> the text program's token ids int64 [1, L]."""
+        return self.tokenizer(prompt).unsqueeze(0)
+
+    @torch.jit.export
+    def text_program(self) -> bool:
+        """Whether the package has a text program (else the query takes ``no_text_tokens``)."""
+        return self.has_text
+
+    @torch.jit.export
+    def threads(self) -> int:
+        """The OpenMP thread count compiled into the kernels."""
+        return self.compiled_threads
+
+    @torch.jit.export
+    def no_text_tokens(self) -> Tuple[Tensor, Tensor]:
+        """A no-text model's one constant token and its mask (as :class:`Pt2Predictor`)."""
+        return torch.zeros(1, 1, 1), torch.ones(1, 1, dtype=torch.bool)
+
+    @torch.jit.export
+    def prepare(self, image: Tensor) -> Tuple[Tensor, Tensor]:
+        """uint8 [H, W, 3] -> the letterboxed query input uint8 [1, 3, S, S], and (scale, pad_x, pad_y)."""
+        lb, scale, pad_x, pad_y = letterbox(image, self.S)
+        return lb, torch.tensor([scale, pad_x, pad_y], dtype=torch.float64)
+
+    @torch.jit.export
+    def finish(self, grasps: Tensor, fit: Tensor, height: int, width: int) -> Tensor:
+        """The query's grasps [K, 6] in model-input pixels -> float32 [K, 6] in the original image's."""
+        return original_pixels(grasps.float(), float(fit[0]), float(fit[1]), float(fit[2]), height, width)
+
+
+def frontend_b64(tokenizer: nn.Module | None, image_size: int, threads: int) -> str:
+    """:class:`Frontend` scripted and saved, base64 (``FRONTEND_FILE``). A no-text model gets a tokenizer of
+    the four special tokens (``tokenize`` is then never called)."""
+    import base64
+    import io
+
+    from lgdkit.model.text import WordPieceTokenizer
+
+    has_text = tokenizer is not None
+    if tokenizer is None:
+        tokenizer = WordPieceTokenizer(["[PAD]", "[UNK]", "[CLS]", "[SEP]"], max_len=2)
+    buf = io.BytesIO()
+    torch.jit.save(torch.jit.script(Frontend(tokenizer, image_size, has_text, threads).eval()), buf)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
 def _archive_api():
@@ -214,7 +284,8 @@ def export_pt2(model="default", out: str | os.PathLike = "export/lgd.pt2", steps
               "threads": threads, "freezing": bool(freezing), "text_max_len": int(cfg.text_max_len),
               "lowercase": bool(getattr(tok, "lowercase", True)), "torch_version": torch.__version__}
     extra = {"config.json": json.dumps(cfg.to_dict(), sort_keys=True), "export.json": json.dumps(export),
-             "vocab.txt": "\n".join(vocab), "lgdkit_version.txt": __version__}
+             "vocab.txt": "\n".join(vocab), "lgdkit_version.txt": __version__,
+             FRONTEND_FILE: frontend_b64(tok if has_text else None, cfg.image_size, threads)}
     out.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale_tmp(out)
     with _TermAsInterrupt():

@@ -5,13 +5,9 @@ A scripted stand-in with the export's exact signature plays the artifact here:
 ``forward(image: Tensor[H, W, 3] uint8, prompt: str, seed: int = 0) -> Tensor[K, 6]``.
 """
 
-import fcntl
 import json
 import math
-import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +19,7 @@ from lgdkit.imageio import read_image
 
 torch = pytest.importorskip("torch")
 
-pytestmark = pytest.mark.slow  # compiling against libtorch takes 20-40 s on two cores
-
-EXPORT_DIR = Path(__file__).resolve().parents[1] / "export"
-COMPILERS = ("c++", "g++", "clang++")
+pytestmark = pytest.mark.slow  # compiling against libtorch takes 20-40 s on two cores (conftest's runner)
 
 
 class StandIn(torch.nn.Module):
@@ -45,45 +38,6 @@ class StandIn(torch.nn.Module):
         theta = torch.remainder(0.3 * k + 0.01 * n + 0.001 * float(seed) + math.pi / 2, math.pi) - math.pi / 2
         score = (0.5 + mean.sum() / 6.0) / (1.0 + k)
         return torch.stack([x, y, gw, gh, theta, score], dim=1)
-
-
-@pytest.fixture(scope="session")
-def runner(tmp_path_factory) -> Path:
-    """Configure and build export/ once per test session, in the session's tmp folder.
-
-    Under pytest-xdist the workers share one build (in the folder above theirs, under a file lock), so the
-    20-40 s compile happens once however the tests are spread.
-    """
-    if shutil.which("cmake") is None:
-        pytest.skip("cmake is not installed: the C++ runner cannot be built here")
-    if not any(shutil.which(c) for c in COMPILERS):
-        pytest.skip("no C++ compiler (c++, g++ or clang++) is installed: the C++ runner cannot be built here")
-    root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        root = root.parent
-    build = root / "lgd_runner_build"
-    with open(root / "lgd_runner_build.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (build / "BUILT").is_file():
-            _build(build)
-            (build / "BUILT").write_text("ok\n")
-    exe = build / "lgd_runner"
-    assert exe.is_file()
-    return exe
-
-
-def _build(build: Path) -> None:
-    gen = ["-G", "Ninja"] if shutil.which("ninja") else []
-    env = dict(os.environ, CMAKE_BUILD_PARALLEL_LEVEL="2")
-    steps = [
-        ["cmake", "-S", str(EXPORT_DIR), "-B", str(build), *gen, "-DCMAKE_BUILD_TYPE=Release",
-         f"-DPython3_EXECUTABLE={sys.executable}"],
-        ["cmake", "--build", str(build)],
-    ]
-    for cmd in steps:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
-        if res.returncode != 0:
-            pytest.fail(f"{' '.join(cmd)} failed:\n{(res.stdout + res.stderr)[-4000:]}")
 
 
 @pytest.fixture(scope="module")
@@ -248,3 +202,42 @@ def test_bench_latency_times_the_runner_beside_torchscript(runner, tmp_path):
     cells = {(v["precision"], v["samples"], v["threads"], v["prompt"]) for v in r["cpp_runner"]}
     assert cells == {("fp32", 2, t, how) for t in (1, 2) for how in ("prompt each call", "cached prompt")}
     assert all(0 < v["p50_ms"] <= v["p95_ms"] for v in r["cpp_runner"])
+
+
+def _pt2_shaped(path: Path, files: dict, programs=("query", "text")) -> Path:
+    """A zip laid out as torch's PT2 archives are (one root folder, ``.data/version``) with lgdkit's manifest
+    (test_export_pt2.write_package's) plus ``files`` among its extra files, and placeholder programs."""
+    import zipfile
+
+    from test_export_pt2 import write_package
+
+    tmp = write_package(path.with_suffix(".zip"), programs=programs, files=files)
+    with zipfile.ZipFile(tmp) as src, zipfile.ZipFile(path, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, src.read(name))
+        dst.writestr("lgd/.data/version", "1\n")
+    return path
+
+
+def test_runner_refuses_a_broken_pt2_package_in_one_line(runner, tmp_path):
+    from lgdkit.export_pt2 import FRONTEND_FILE, frontend_b64
+    from lgdkit.model.text import WordPieceTokenizer
+
+    img = write_pnm(tmp_path / "a.ppm", np.full((8, 8, 3), 100))
+    tok = WordPieceTokenizer(["[PAD]", "[UNK]", "[CLS]", "[SEP]", "grasp", "it"], max_len=8)
+    (tmp_path / "junk.pt2").write_bytes(b"\x00not a zip archive" * 10)
+    cases = [
+        (tmp_path / "junk.pt2", "is not a PT2 package"),
+        (_pt2_shaped(tmp_path / "old.pt2", {}), "has no C++ frontend"),
+        (_pt2_shaped(tmp_path / "bad.pt2", {FRONTEND_FILE: "QUJD"}), "C++ frontend (extra/frontend.ts.b64) does "
+                                                                    "not load"),
+        (_pt2_shaped(tmp_path / "stub.pt2", {FRONTEND_FILE: frontend_b64(tok, 64, 1)}),
+         "its compiled programs do not load"),
+    ]
+    procs = [subprocess.Popen([str(runner), str(p), str(img), "grasp it"], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for p, _ in cases]
+    for (path, words), proc in zip(cases, procs, strict=True):
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (path, err)
+        assert err.count("\n") == 1 and words in err, (path, err)
+        assert out == ""

@@ -246,19 +246,30 @@ def test_ts_options_are_told_apart_from_pt2_ones(tiny_ckpt, tmp_path, capfd):
     assert rc == 2 and "--threads is a setting of --format pt2" in capfd.readouterr().err
 
 
-@pytest.mark.aoti
-def test_pt2_export_compiles_reloads_and_matches_eager(tiny_ckpt, tmp_path, capfd):
-    """The tiny preset compiled to a pt2 package: its self-check, then predict through lgdkit.load_model on
-    images of other sizes and prompts of other lengths (one program for all), against the eager model."""
+@pytest.fixture(scope="module")
+def tiny_pt2(tiny_ckpt, tmp_path_factory):
+    """The tiny preset compiled to a pt2 package by `lgdkit export --format pt2 --json` (minutes): (path, report)."""
+    import contextlib
+    import io
+
     from lgdkit.cli import main
 
-    out = tmp_path / "lgd.pt2"
-    assert main(["export", "--format", "pt2", "--model", str(tiny_ckpt), "--out", str(out), "--steps", "3",
-                 "--samples", "4", "--threads", "2", "--json"]) == 0
-    rep = json.loads(capfd.readouterr().out.strip().splitlines()[-1])
+    out = tmp_path_factory.mktemp("pt2") / "lgd.pt2"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["export", "--format", "pt2", "--model", str(tiny_ckpt), "--out", str(out), "--steps", "3",
+                     "--samples", "4", "--threads", "2", "--json"]) == 0
+    return out, json.loads(printed.getvalue().strip().splitlines()[-1])
+
+
+@pytest.mark.aoti
+def test_pt2_export_compiles_reloads_and_matches_eager(tiny_ckpt, tiny_pt2):
+    """The tiny preset compiled to a pt2 package: its self-check, then predict through lgdkit.load_model on
+    images of other sizes and prompts of other lengths (one program for all), against the eager model."""
+    out, rep = tiny_pt2
     assert rep["format"] == "pt2" and rep["max_abs_diff"] <= rep["tolerance"] == 0.01
     assert set(rep["compile_s"]) == {"text", "query"} and rep["threads"] == 2 and out.is_file()
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp.pt2")]
+    assert not [p for p in out.parent.iterdir() if p.name.endswith(".tmp.pt2")]
     meta = read_manifest(out)["export"]
     assert (meta["samples"], meta["steps"], meta["sampler"], meta["freezing"]) == (4, 3, "ddim", True)
 
@@ -278,3 +289,29 @@ def test_pt2_export_compiles_reloads_and_matches_eager(tiny_ckpt, tmp_path, capf
     assert grasp_set_distance(other, got.grasps) > 1e-2  # the seed is an input of the program, not a constant
     with pytest.raises(InputError, match="exported with --steps 3"):
         pkg.predict(img, prompt, steps=5)
+
+
+@pytest.mark.aoti
+@pytest.mark.slow
+def test_cpp_runner_prints_what_the_pt2_package_gives_python(tiny_pt2, runner, tmp_path):
+    """export/lgd_runner on the compiled package (its scripted frontend, then the text and query programs):
+    the grasps lgdkit.load_model(...).predict gives on the same image, prompt and seed, printed as lgdkit
+    prints them; and its timing mode times the cached prompt too."""
+    from test_export_cpp import run_runner, write_pnm
+
+    from lgdkit.detect import Detection
+    from lgdkit.imageio import read_image
+
+    out, _ = tiny_pt2
+    pkg = load_model(str(out))
+    rng = np.random.default_rng(3)
+    for shape, prompt, seed in [((50, 80, 3), "grasp the green mug", 5), ((121, 40, 3), "pick up the red block", 0)]:
+        img = write_pnm(tmp_path / f"{shape[0]}.ppm", rng.integers(0, 256, shape))
+        res = run_runner(runner, out, img, prompt, "--seed", seed)
+        assert res.returncode == 0, res.stderr
+        got = json.loads(res.stdout)
+        want = Detection(str(img), prompt, str(out), pkg.predict(read_image(img), prompt, seed=seed).grasps).to_json()
+        assert got["grasps"] == want["grasps"]
+        assert json.dumps(want["grasps"], separators=(", ", ": ")) in res.stdout
+    timed = json.loads(run_runner(runner, out, img, prompt, "--runs", 2, "--warmup", 0).stdout)
+    assert set(timed["latency_ms"]) >= {"prompt_each_call", "cached_prompt"} and timed["latency_ms"]["threads"] == 2

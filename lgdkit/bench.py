@@ -261,20 +261,25 @@ EXPORT_SUFFIXES = (".ts", ".pt2")
 
 
 def bench_exports(paths, runs: int = 5, warmup: int = 1, threads: int | None = None,
-                  prompt: str = "grasp the red mug by its handle", image=None, show_progress: bool = True) -> dict:
+                  prompt: str = "grasp the red mug by its handle", image=None, show_progress: bool = True,
+                  runner="auto") -> dict:
     """Latency of exports (``.ts`` TorchScript, ``.pt2`` AOTInductor), side by side in one run, through the
     ``predict()`` that detect, eval and the robot loop call (``lgdkit.load_model(path)``): each with the prompt
     encoded in every call (its ``prompt_cache`` cleared first) and cached, ``runs`` timed calls after
     ``warmup`` untimed ones, round-robin (one call of each per round, so they share the machine's load) on
-    ``sample_image`` at the first export's image size, seed 0, the exports' own K and steps.
+    ``sample_image`` at the first export's image size, seed 0, the exports' own K and steps. Then the C++
+    runner (``runner``: "auto" is the one built from the sources, ``make runner``; None: none) on each export
+    in turn, in a process of its own on the same image and prompt (its timing mode, after the round-robin:
+    not interleaved with it).
     -> {"threads", "runs", "warmup", "image_size", "prompt", "load_average": [start, end] (1-min),
     "exports": [{"model", "format", "precision", "samples", "steps", "artifact_mb", "prompt each call":
-    {"p50_ms", "p95_ms"}, "cached prompt": {...}}]}."""
+    {"p50_ms", "p95_ms"}, "cached prompt": {...}, "cpp_runner": {"prompt each call", "cached prompt"} or
+    None}], "cpp_runner_note": why there are no runner figures, or None}."""
     import os
 
     from lgdkit import load_model
     from lgdkit.errors import InputError
-    from lgdkit.export import sample_image
+    from lgdkit.export import built_runner, runner_latency, sample_image
 
     paths = [str(p) for p in paths]
     bad = [p for p in paths if not p.endswith(EXPORT_SUFFIXES)]
@@ -301,17 +306,20 @@ def bench_exports(paths, runs: int = 5, warmup: int = 1, threads: int | None = N
             times = _interleaved(fns, runs, warmup, bar.tick)
     finally:
         bar.close()
+    exe = built_runner() if runner == "auto" else runner
+    note = "not asked for (runner None)" if runner is None else None if exe else "no C++ runner built: make runner"
     rows = []
     for i, (p, m) in enumerate(zip(paths, models)):
         export = m.meta["export"]
+        cpp = None if exe is None else runner_latency(exe, p, img, prompt, torch.get_num_threads(), runs, warmup)
         rows.append({"model": p, "format": "pt2" if p.endswith(".pt2") else "ts",
                      "precision": export.get("precision", "fp32"), "samples": m.cfg.samples, "steps": m.cfg.steps,
                      "artifact_mb": round(Path(p).stat().st_size / 2**20, 1),
                      "prompt each call": _p(times[(i, "prompt each call")]),
-                     "cached prompt": _p(times[(i, "cached prompt")])})
+                     "cached prompt": _p(times[(i, "cached prompt")]), "cpp_runner": cpp})
     return {"threads": torch.get_num_threads(), "runs": runs, "warmup": warmup, "image_size": int(img.shape[0]),
             "prompt": prompt, "load_average": [round(load_start, 2), round(os.getloadavg()[0], 2)],
-            "exports": rows}
+            "exports": rows, "cpp_runner_note": note}
 
 
 def bench_training(data: str, preset: str = "cpu", steps: int = 30, batch_size: int = 64,

@@ -164,8 +164,9 @@ def test_bench_latency_times_exports_side_by_side(tmp_path, fake_load):
     from lgdkit.bench import bench_exports
 
     pkg = str(write_package(tmp_path / "m.pt2"))
-    r = bench_exports([pkg, pkg], runs=2, warmup=0, threads=1, show_progress=False)
+    r = bench_exports([pkg, pkg], runs=2, warmup=0, threads=1, show_progress=False, runner=None)
     assert [e["format"] for e in r["exports"]] == ["pt2", "pt2"] and r["runs"] == 2
+    assert r["cpp_runner_note"] == "not asked for (runner None)" and r["exports"][0]["cpp_runner"] is None
     assert all(e["cached prompt"]["p50_ms"] >= 0 and e["prompt each call"]["p95_ms"] >= 0 for e in r["exports"])
     with pytest.raises(InputError, match=r"\.ts / \.pt2 files"):
         bench_exports([pkg, str(tmp_path)])
@@ -315,3 +316,7 @@ def test_cpp_runner_prints_what_the_pt2_package_gives_python(tiny_pt2, runner, t
         assert json.dumps(want["grasps"], separators=(", ", ": ")) in res.stdout
     timed = json.loads(run_runner(runner, out, img, prompt, "--runs", 2, "--warmup", 0).stdout)
     assert set(timed["latency_ms"]) >= {"prompt_each_call", "cached_prompt"} and timed["latency_ms"]["threads"] == 2
+    from lgdkit.bench import bench_exports  # and `lgdkit bench latency --model X.pt2` times the runner on it
+
+    row = bench_exports([str(out)], runs=2, warmup=0, show_progress=False, runner=runner)["exports"][0]
+    assert row["cpp_runner"]["cached prompt"]["p50_ms"] > 0

@@ -139,6 +139,13 @@ def run_latency_exports(args, paths: list) -> int:
         e, c = v["prompt each call"], v["cached prompt"]
         print(f"  {v['model'][-40:]:40s} {v['format']:6s} {v['precision']:9s} {v['samples']:3d} {v['steps']:5d}  "
               f"{e['p50_ms']:8.1f} / {e['p95_ms']:6.1f}   {c['p50_ms']:8.1f} / {c['p95_ms']:6.1f}")
+    if r["cpp_runner_note"]:
+        print(f"  C++ runner: {r['cpp_runner_note']}")
+    for v in r["exports"]:
+        if v["cpp_runner"]:
+            e, c = v["cpp_runner"]["prompt each call"], v["cpp_runner"]["cached prompt"]
+            print(f"  {v['model'][-40:]:40s} C++ runner, its own process         {e['p50_ms']:8.1f} / "
+                  f"{e['p95_ms']:6.1f}   {c['p50_ms']:8.1f} / {c['p95_ms']:6.1f}")
     return 0
 
 

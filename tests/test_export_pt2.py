@@ -172,6 +172,18 @@ def test_bench_latency_times_exports_side_by_side(tmp_path, fake_load):
         bench_exports([pkg, str(tmp_path)])
 
 
+def test_cli_bench_latency_of_exports_takes_the_runner_option(tmp_path, fake_load, capfd):
+    from lgdkit.cli import main
+
+    pkg = str(write_package(tmp_path / "m.pt2"))
+    assert main(["bench", "latency", "--model", pkg, "--runs", "1", "--warmup", "0", "--runner", "none",
+                 "--json"]) == 0
+    r = json.loads(capfd.readouterr().out)
+    assert r["cpp_runner_note"] == "not asked for (runner None)" and r["exports"][0]["cpp_runner"] is None
+    assert main(["bench", "latency", "--model", pkg, "--runner", str(tmp_path / "nope")]) == 2
+    assert "--runner" in capfd.readouterr().err
+
+
 def test_eval_reports_the_exports_precision_and_load_warns_of_other_threads_and_torch(tmp_path, fake_load, caplog):
     from lgdkit.data.synthetic import generate_dataset
     from lgdkit.evaluate import evaluate

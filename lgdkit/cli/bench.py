@@ -77,11 +77,11 @@ def run_latency(args) -> int:
     from lgdkit.errors import InputError
 
     models = [m.strip() for m in args.model.split(",") if m.strip()]
-    if any(m.endswith(EXPORT_SUFFIXES) for m in models):
-        return run_latency_exports(args, models)
     runner = {"auto": "auto", "none": None}.get(args.runner, args.runner)
     if runner not in ("auto", None) and not Path(runner).is_file():
         raise InputError(f"--runner {runner} is not a file: give the built lgd_runner (make runner), auto or none.")
+    if any(m.endswith(EXPORT_SUFFIXES) for m in models):
+        return run_latency_exports(args, models, runner)
     r = bench_latency(args.model, runs=args.runs, steps=args.steps, samples=args.samples, threads=args.threads,
                       text_weights=args.text_weights, ddpm=args.ddpm, ddpm_runs=args.ddpm_runs, warmup=args.warmup,
                       show_progress=not args.quiet,
@@ -124,10 +124,11 @@ def run_latency(args) -> int:
     return 0
 
 
-def run_latency_exports(args, paths: list) -> int:
+def run_latency_exports(args, paths: list, runner="auto") -> int:
     from lgdkit.bench import bench_exports
 
-    r = bench_exports(paths, runs=args.runs, warmup=args.warmup, threads=args.threads, show_progress=not args.quiet)
+    r = bench_exports(paths, runs=args.runs, warmup=args.warmup, threads=args.threads, show_progress=not args.quiet,
+                      runner=runner)
     if args.json:
         print_json(r)
         return 0

@@ -102,12 +102,14 @@ def test_parse_prompt_and_scene_for_prompt():
 def test_one_full_sim_trial_through_the_cli(capsys):
     from lgdkit.cli import main
 
-    rc = main(["grasp", "--backend", "sim", "grasp the red mug", "--detector", "oracle", "--json", "--frames", "2"])
+    # A box, as the other oracle trials here: the red mug's seed-0 oracle grasp lifts the mug on an Intel
+    # Sapphire Rapids machine and misses it on an AMD EPYC one (the physics' floating point differs by CPU).
+    rc = main(["grasp", "--backend", "sim", "grasp the red box", "--detector", "oracle", "--json", "--frames", "2"])
     assert rc == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
     trial, summary = lines
-    assert trial["prompt"] == "grasp the red mug" and trial["target"] == "red mug"
-    assert trial["success"] is True and trial["failure"] is None and trial["lifted"] == "red mug"
+    assert trial["prompt"] == "grasp the red box" and trial["target"] == "red box"
+    assert trial["success"] is True and trial["failure"] is None and trial["lifted"] == "red box"
     assert trial["T_base_camera_source"] == "sim ground truth"
     assert {"setup", "detect", "plan", "execute", "total", "sim"} <= set(trial["timings"])
     assert summary["summary"] is True and summary["success_rate"] == 1.0 and summary["trials"] == 1

@@ -200,6 +200,35 @@ def test_added_feature_channels_start_at_zero_weight():
         assert torch.allclose(x, y, atol=1e-6)
 
 
+def test_a_larger_input_keeps_the_learned_positions_resampled():
+    """--init M --set image_size=N: M's patch position embeddings are resampled to the new grid (a smooth
+    position map stays the same map; its corners stay its corners), and everything else loads as it was."""
+    from lgdkit.model.config import make_config
+    from lgdkit.model.grow import grow_layers, resample_positions
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    start = LGD(make_config("tiny", dropout=0.0)).eval()
+    grown = LGD(make_config("tiny", dropout=0.0, image_size=96)).eval()
+    g0, g1 = start.core.head.grid, grown.core.head.grid
+    assert (g0, g1) == (4, 6)
+    weights, added = grow_layers(grown, start)
+    assert added == ()
+    assert weights["core.head.img_pos"].shape == grown.core.head.img_pos.shape
+    loaded = grown.load_state_dict(weights, strict=False)
+    assert not [k for k in loaded.missing_keys if not k.startswith("core.head.scorer.")]
+    # a position embedding linear in the cell centres' coordinates resamples to the same linear map
+    xy0, xy1 = start.core.head.patch_xy, grown.core.head.patch_xy  # [g*g, 2] cell centres in [-1, 1]
+    coef = torch.tensor([[0.3, -0.2, 0.1], [0.05, 0.4, -0.6]])
+    lin0 = (xy0 @ coef).unsqueeze(0)
+    out = resample_positions(lin0, g1)[0]
+    inner = (xy1.abs() <= 1 - 1 / g0).all(1)  # inside the old grid's outer cell centres: exact interpolation
+    assert inner.any() and torch.allclose(out[inner], (xy1 @ coef)[inner], atol=1e-5)
+    assert torch.equal(resample_positions(lin0, g0), lin0)  # the same grid is the identity
+    with pytest.raises(InputError, match="not a square grid"):
+        resample_positions(torch.zeros(1, 15, 3), 4)
+
+
 def test_a_short_run_finishes_its_warm_up_and_a_long_explicit_one_is_warned(blocks, tmp_path, caplog):
     from lgdkit.train import lr_at
 

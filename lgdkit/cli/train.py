@@ -37,7 +37,8 @@ def register(sub, verb: str, help_text: str) -> None:
     p.add_argument("--init", default=None, metavar="MODEL",
                    help="start from this model's config and weights (checkpoint/run directory or 'default'); "
                         "--set changes its fields; more fusion_layers / image_layers than it has are added as "
-                        "identity layers (the grown model starts out computing what MODEL did)")
+                        "identity layers (the grown model starts out computing what MODEL did); another image_size "
+                        "keeps its patch positions, resampled to the new grid")
     p.add_argument("--stage", default="all", choices=["all", "scorer"],
                    help="all: the model's losses; scorer: only the learned ranking (score_head) on the frozen "
                         "--init model's own samples")

@@ -15,11 +15,16 @@ def grow_layers(model, start) -> tuple[dict, tuple]:
     start as the identity (pre-LN residual blocks whose output projections are zeroed) and the added channels'
     input weights at zero, so the grown model computes exactly what ``start`` did and training goes on from
     there. Added fusion layers go first (the last layer's cross-attention stays the guiding region); added
-    image layers go last. -> (state dict to load, state-dict prefixes of the added layers)."""
+    image layers go last. A larger or smaller input (``--set image_size=N``) keeps the learned patch positions,
+    bilinearly resampled to the new patch grid (``resample_positions``): each position embedding stays tied to
+    the same place in the image. -> (state dict to load, state-dict prefixes of the added layers)."""
     weights = start.state_dict()
     head, old = model.core.head, start.cfg
     if model.cfg.head != "lgd" or old.head != "lgd":
         return weights, ()
+    k_pos = "core.head.img_pos"  # another input size (--set image_size=N): the same positions, resampled
+    if weights[k_pos].shape != head.img_pos.shape and weights[k_pos].shape[2] == head.img_pos.shape[2]:
+        weights[k_pos] = resample_positions(weights[k_pos], head.grid)
     k_in = "core.head.img_proj.0.weight"
     w_old, w_new = weights[k_in], head.img_proj[0].weight
     if w_old.shape[1] < w_new.shape[1] and w_old.shape[0] == w_new.shape[0]:  # the old channels come first
@@ -44,6 +49,17 @@ def grow_layers(model, start) -> tuple[dict, tuple]:
             lin.weight.zero_()
             lin.bias.zero_()
     return weights, tuple(grown)
+
+
+def resample_positions(pos: torch.Tensor, grid: int) -> torch.Tensor:
+    """Patch position embeddings [1, g * g, d] of a g x g grid -> [1, grid * grid, d], bilinear over the
+    image (cell centres aligned, as the patch grid's own coordinates are)."""
+    g = int(round(pos.shape[1] ** 0.5))
+    if g * g != pos.shape[1]:
+        raise InputError(f"--init: {pos.shape[1]} patch positions are not a square grid.")
+    square = pos.reshape(1, g, g, -1).permute(0, 3, 1, 2)
+    out = torch.nn.functional.interpolate(square, size=(grid, grid), mode="bilinear", align_corners=False)
+    return out.permute(0, 2, 3, 1).reshape(1, grid * grid, -1).contiguous()
 
 
 def init_from(model, init: str, text_weights: str | None = None) -> None:

@@ -98,6 +98,19 @@ def test_scripted_tokenizer_equals_eager_on_any_text(text_encoder, scripted, tex
     assert scripted.tokenizer(text).tolist() == text_encoder.tokenizer(text).tolist()
 
 
+def test_a_frozen_tokenizer_keeps_its_unicode_tables_as_stored_tensors(text_encoder):
+    """torch.jit.freeze writes a Dict[int, ...] attribute into the code of every entry point as a literal (the
+    normalisation table was 114 kB of code, some 10,000 IR nodes, and most of the 37 s a tiny export took in
+    torch.jit.load); as tensors the tables are stored constants, and the tokens stay the same."""
+    tokenizer = text_encoder.tokenizer
+    frozen = torch.jit.freeze(torch.jit.script(tokenizer).eval())
+    assert len(frozen.code) < 60_000, len(frozen.code)  # 36 kB; 158 kB with the tables as dicts
+    for text in ["Lift the CAFÉ crème brûlée jar — carefully.", "ＧＲＡＳＰ the 杯子，please",
+                 "grasp\u00a0the\u200bmug¿", "Ǆ ﬁsh Ⅻ ½"]:
+        assert frozen(text).tolist() == tokenizer(text).tolist(), text
+    assert int(tokenizer.norm_keys.numel()) > 1000 and int(tokenizer.kind_keys.numel()) > 100
+
+
 def test_long_prompts_are_truncated_early(text_encoder, scripted):
     tokenizer = text_encoder.tokenizer
     cls_id, sep_id, unk_id = tokenizer.cls_id, tokenizer.sep_id, tokenizer.unk_id

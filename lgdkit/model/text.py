@@ -116,6 +116,14 @@ def _ascii_kinds() -> List[int]:
     return kinds
 
 
+def _find(keys: Tensor, value: int) -> int:
+    """The index of ``value`` in the sorted int64 tensor ``keys``, or -1."""
+    i = int(torch.searchsorted(keys, torch.tensor([value], dtype=torch.long))[0])
+    if i < int(keys.shape[0]) and int(keys[i]) == value:
+        return i
+    return -1
+
+
 @functools.lru_cache(maxsize=2)
 def _unicode_tables(lowercase: bool) -> Tuple[Dict[int, List[int]], Dict[int, int]]:
     """Per-code-point tables for non-ASCII characters (about 0.1 s to build, cached per process).
@@ -187,8 +195,14 @@ class WordPieceTokenizer(nn.Module):
     unk_id: int
     vocab: Dict[str, int]
     ascii_kind: List[int]
-    norm: Dict[int, List[int]]
-    kind: Dict[int, int]
+    # The non-ASCII tables (``_unicode_tables``) as tensors, not dicts: a frozen export keeps a tensor as one
+    # stored constant, while a Dict[int, ...] is written into every entry point's code as a literal of some
+    # 10,000 IR nodes, which torch.jit.load then takes tens of seconds to compile.
+    norm_keys: Tensor  # int64 [M], sorted code points whose normal form differs from themselves
+    norm_starts: Tensor  # int64 [M + 1]: norm_keys[i] becomes norm_values[norm_starts[i]:norm_starts[i + 1]]
+    norm_values: Tensor  # int64 [S]
+    kind_keys: Tensor  # int64 [K], sorted non-ASCII punctuation and space code points
+    kind_values: Tensor  # int64 [K]: their kinds (PUNCT or SPACE)
 
     def __init__(self, vocab: List[str], max_len: int = 32, lowercase: bool = True, max_chars_per_word: int = 100):
         super().__init__()
@@ -209,8 +223,18 @@ class WordPieceTokenizer(nn.Module):
         self.unk_id = self.vocab["[UNK]"]
         self.ascii_kind = _ascii_kinds()
         norm, kind = _unicode_tables(lowercase)
-        self.norm = norm
-        self.kind = kind
+        keys = sorted(norm)
+        starts = [0]
+        values: List[int] = []
+        for cp in keys:
+            values.extend(norm[cp])
+            starts.append(len(values))
+        self.norm_keys = torch.tensor(keys, dtype=torch.long)
+        self.norm_starts = torch.tensor(starts, dtype=torch.long)
+        self.norm_values = torch.tensor(values, dtype=torch.long)
+        keys = sorted(kind)
+        self.kind_keys = torch.tensor(keys, dtype=torch.long)
+        self.kind_values = torch.tensor([kind[cp] for cp in keys], dtype=torch.long)
 
     @classmethod
     def from_pretrained(cls, path: Optional[str] = None, max_len: int = 32) -> "WordPieceTokenizer":
@@ -269,7 +293,7 @@ class WordPieceTokenizer(nn.Module):
                 self._add_word(self._normalise(cp), ids)
                 continue
             for c in self._normalise(cp):
-                kind = self.ascii_kind[c] if c < 128 else self.kind.get(c, self.WORD)
+                kind = self.ascii_kind[c] if c < 128 else self._kind(c)
                 if kind == self.WORD:
                     if len(word) <= self.max_chars_per_word:
                         word.append(c)
@@ -293,10 +317,16 @@ class WordPieceTokenizer(nn.Module):
             return jamo
         if _is_private_use(cp):
             return []
-        mapped = self.norm.get(cp)
-        if mapped is None:
+        i = _find(self.norm_keys, cp)
+        if i < 0:
             return [cp]
+        mapped: List[int] = self.norm_values[int(self.norm_starts[i]):int(self.norm_starts[i + 1])].tolist()
         return mapped
+
+    def _kind(self, cp: int) -> int:
+        """WORD, SPACE or PUNCT for a non-ASCII code point (after normalisation)."""
+        i = _find(self.kind_keys, cp)
+        return int(self.kind_values[i]) if i >= 0 else self.WORD
 
     def _end_word(self, word: List[int], ids: List[int]) -> None:
         """Add the pieces of ``word`` (if any) to ``ids`` and empty it, in place: a ``[]`` returned from a

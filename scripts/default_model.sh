@@ -19,6 +19,13 @@ if ! $L --quiet data assets check "$ASSETS_V3" > /dev/null; then
          "LGDKIT_ASSETS_V3." >&2
     exit 2
 fi
+# Stages 19-21 add asset library version 4 (OCRTOC's scans): `bash scripts/get_assets.sh assets_v4 4`.
+ASSETS_V4="${LGDKIT_ASSETS_V4:-assets_v4}"
+if ! $L --quiet data assets check "$ASSETS_V4" > /dev/null; then
+    echo "default_model.sh: no version-4 asset library at $ASSETS_V4: run 'bash scripts/get_assets.sh $ASSETS_V4 4'" \
+         "after version 3 (docs/formats.md, 'Asset libraries'), or set LGDKIT_ASSETS_V4." >&2
+    exit 2
+fi
 train=(--data data/train --preset cpu --out runs/default --batch-size 64 --lr 1e-3 --warmup-steps 300
        --ckpt-every 250 --val-every 2000 --threads 1)
 $L data generate data/train --scenes 10000 --seed 0 --split base --workers 2
@@ -109,6 +116,27 @@ $L train --data data/v3_train --data data/v3_mts_train --init runs/m3 --stage sc
     --out runs/m3_scorer --max-steps 600 --lr 1e-3 --warmup-steps 50 --val-data data/rw_val --val-every 600 \
     --ckpt-every 200 --threads 2 $([ -f runs/m3_scorer/checkpoint/config.json ] && echo --resume)
 for d in rw_val rw_test test v3_val v3_test; do $L eval --model runs/m3_scorer --data data/$d --json | tee runs/m3_eval_$d.json; done
-# 18. (shipped) its score calibrated on the validation seeds, as stage 12
+# 18. (shipped in sessions 11-14) its score calibrated on the validation seeds, as stage 12
 $L eval --model runs/m3_scorer --data data/rw_val --calibrate runs/m3_calibrated --json
 .venv/bin/python -m lgdkit.model.io runs/m3_calibrated lgdkit/assets/default 32   # fp16, default K = 32
+# 19. the version-4 world (issue 15): stages 16-18's recipe on asset library version 4, from stage 18 (as
+#     packed above)
+V4=(--assets "$ASSETS_V4" --asset-prob 0.6 --max-tilt 45 --camera-dist 0.30 0.55)
+$L data generate data/v4_val --scenes 400 --seed 8600 --split all --workers 2 "${V4[@]}"
+$L data generate data/v4_test --scenes 300 --seed 7600 --split all --workers 2 "${V4[@]}"
+$L data generate data/v4_train --scenes 3000 --seed 9600 --split base --distractors all --workers 2 "${V4[@]}"
+$L data generate data/v4_mts_train --scenes 2000 --seed 9700 --split base --distractors all --workers 2 \
+    --renderer mitsuba "${V4[@]}"
+$L train --data data/v4_train --data data/v4_mts_train --init default --out runs/m9 --batch-size 64 --lr 1e-4 \
+    --warmup-steps 30 --max-steps 900 --ckpt-every 300 --val-data data/rw_val --val-every 900 --threads 2 \
+    $([ -f runs/m9/checkpoint/config.json ] && echo --resume)
+# 20. its learned ranking on the same scenes
+$L train --data data/v4_train --data data/v4_mts_train --init runs/m9 --stage scorer --set samples=32 \
+    --out runs/m9_scorer --max-steps 600 --lr 1e-3 --warmup-steps 50 --val-data data/rw_val --val-every 600 \
+    --ckpt-every 200 --threads 2 $([ -f runs/m9_scorer/checkpoint/config.json ] && echo --resume)
+for d in rw_val rw_test test v3_val v3_test v4_val v4_test; do
+    $L eval --model runs/m9_scorer --data data/$d --json | tee runs/m9_eval_$d.json
+done
+# 21. (shipped) its score calibrated on the validation seeds, as stage 12
+$L eval --model runs/m9_scorer --data data/rw_val --calibrate runs/m9_calibrated --json
+.venv/bin/python -m lgdkit.model.io runs/m9_calibrated lgdkit/assets/default 32   # fp16, default K = 32

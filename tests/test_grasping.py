@@ -239,6 +239,70 @@ def test_candidates_over_bare_table_and_colliding_jaws_go_last():
     assert [p.rect[0] for p in order] == [0.6, 0.62, 0.65, 0.55]
 
 
+def test_feasible_grasps_refuse_what_a_top_down_gripper_cannot_hold():
+    from types import SimpleNamespace
+
+    from lgdkit.grasping import feasible_grasps
+
+    prof = load_profile("iiwa_2f85_sim")
+    W = H = 224
+    K = intrinsics(W, H, 50.0)
+    T_base_camera = look_at(np.array([0.6, 0.05, 0.55]), np.array([0.6, 0.05, 0.0]), [1.0, 0.3, 0.0])
+    cam = type("C", (), {"K": K, "T_world_camera": T_base_camera})
+
+    def depth_of(*boxes):
+        return np.min([_raycast_box_scene(K, T_base_camera, W, H, np.array(lo), np.array(hi)) for lo, hi in boxes],
+                      axis=0)
+
+    def rect_across(x, y, z, half_m):  # closing along base x over (x, y) at height z
+        centre, end = project(cam, np.array([[x, y, z], [x + half_m, y, z]]))
+        d = end - centre
+        return [centre[0], centre[1], 2 * np.linalg.norm(d), 10.0, np.arctan2(-d[1], d[0]), 1.0]
+
+    block = ([0.57, 0.02, 0.0], [0.63, 0.08, 0.05])  # 6 x 6 x 5 cm
+    sheet = ([0.57, 0.02, 0.0], [0.63, 0.08, 0.003])  # a 3 mm sheet: nothing between the jaws
+    post = ([0.59, 0.07, 0.0], [0.61, 0.082, 0.12])  # 12 cm tall, beside the block's grasp: under the palm
+    on_block = rect_across(0.6, 0.05, 0.05, 0.04)
+
+    def feasible(depth, rects):
+        obs = SimpleNamespace(depth_m=depth, K=K, T_base_camera=T_base_camera)
+        return list(feasible_grasps(prof, np.array(rects, float), obs, 0.0))
+
+    assert feasible(depth_of(block), [on_block]) == [True]
+    assert feasible(depth_of(sheet), [rect_across(0.6, 0.05, 0.003, 0.04)]) == [False]
+    # the post stands within the palm's footprint (6 cm across the closing axis) and outside the pads'
+    assert feasible(depth_of(block, post), [on_block, rect_across(0.6, 0.03, 0.05, 0.04)]) == [False, True]
+    no_depth = depth_of(block)
+    no_depth[:] = 0.0  # no valid readings under the rectangle
+    assert feasible(no_depth, [on_block]) == [False]
+
+
+def test_the_oracle_with_a_robot_profile_puts_the_labels_it_could_execute_first(monkeypatch):
+    from types import SimpleNamespace
+
+    import lgdkit.grasping.detectors as detectors
+
+    seg = np.zeros((120, 120), np.uint16)
+    seg[40:80, 50:66] = (0 + 1) * 16  # object 0, part 0: a 16 x 40 px bar
+    obs = SimpleNamespace(extras={"seg": seg}, depth_m=np.full((120, 120), 0.5, np.float32),
+                          K=intrinsics(120, 120, 50.0), T_base_camera=np.eye(4))
+    prof = load_profile("iiwa_2f85_sim")
+
+    def labels(profile, feasible, samples=4):
+        monkeypatch.setattr(detectors, "feasible_grasps", lambda prof, g, o, table_z: feasible(g))
+        oracle = OracleDetector(stroke_m=STROKE_M, samples=samples, profile=profile)
+        oracle.prepare(obs, Truth(0, 0, 0.0))
+        return oracle.detect(None, "")
+
+    everything = lambda g: np.ones(len(g), bool)  # noqa: E731
+    pool = labels(None, everything, samples=50)  # the labeller's pool, best T~ first
+    assert len(pool) >= 6 and np.all(np.diff(pool[:, 5]) <= 0)
+    assert np.array_equal(labels(None, everything), pool[:4])
+    assert np.array_equal(labels(prof, everything), pool[:4])  # all executable: the labeller's order
+    # The two best cannot be executed: the next executable ones of the pool take their place.
+    assert np.array_equal(labels(prof, lambda g: np.arange(len(g)) >= 2), pool[2:6])
+
+
 def test_in_full_view_rejects_targets_cut_by_the_border():
     from lgdkit.grasping import in_full_view
 

@@ -20,12 +20,14 @@ from lgdkit.grasping.pose import (
     GRASP_DEPTH_M,
     GraspPose,
     depth_cloud,
+    feasible_grasps,
     flipped,
     grasp_pose_from_rect,
     gripper_collides,
     open_width_m,
     order_poses,
     table_height_m,
+    top_down_feasible,
 )
 from lgdkit.grasping.sim_trials import (
     SCENES,
@@ -42,6 +44,6 @@ from lgdkit.grasping.sim_trials import (
 
 __all__ = ["GRASP_DEPTH_M", "HOLD_S", "LIFT_HEIGHT_M", "PRE_GRASP_HEIGHT_M", "SCENES", "GraspPose", "ModelDetector",
            "OracleDetector", "PickResult", "TrialResult", "Truth", "bench_sim", "depth_cloud", "detect_fused",
-           "flipped", "grasp_pose_from_rect", "gripper_collides", "in_full_view", "make_detector", "open_width_m",
-           "order_poses", "parse_prompt", "pick", "principal_axis_grasp", "run_pick_trial", "run_trial",
-           "run_trials", "sample_trial_scene", "summarize", "table_height_m"]
+           "feasible_grasps", "flipped", "grasp_pose_from_rect", "gripper_collides", "in_full_view", "make_detector",
+           "open_width_m", "order_poses", "parse_prompt", "pick", "principal_axis_grasp", "run_pick_trial",
+           "run_trial", "run_trials", "sample_trial_scene", "summarize", "table_height_m", "top_down_feasible"]

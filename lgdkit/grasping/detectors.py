@@ -13,28 +13,38 @@ from dataclasses import dataclass
 import numpy as np
 
 from lgdkit.errors import InputError, NotAvailableError
-from lgdkit.grasping.pose import PAD_WIDTH_M
+from lgdkit.grasping.pose import PAD_WIDTH_M, feasible_grasps
 
 
 @dataclass
 class Truth:
-    """Simulator ground truth for a trial's target: object id and the part the prompt means."""
+    """Simulator ground truth for a trial's target: object id and the part the prompt means; ``table_z_m``:
+    the table top in the robot's base frame (None: the oracle estimates it from the depth, as the loop does)."""
 
     object_id: int
     part_index: int
+    table_z_m: float | None = None
 
 
 class OracleDetector:
     """Ground-truth grasps: the data generator's labeller (``lgdkit.scene.grasps.label_grasps``) on the
-    target part's mask in the simulator's segmentation; falls back to the part's principal axis."""
+    target part's mask in the simulator's segmentation; falls back to the part's principal axis.
+
+    With a robot ``profile`` the oracle ranks a pool of ``pool`` labels (best T~ first) by what the grasp
+    loop can execute top-down (``lgdkit.grasping.pose.feasible_grasps``: something between the jaws, the
+    gripper landing on nothing the camera sees) and returns the first ``samples``: the labels are drawn on
+    the 2-D mask, and the best of them may lie on the side of a tall object whose top the palm would hit."""
 
     name = "oracle"
 
-    def __init__(self, *, stroke_m: float, samples: int = 8, seed: int = 0, fallback: bool = True):
+    def __init__(self, *, stroke_m: float, samples: int = 8, seed: int = 0, fallback: bool = True,
+                 profile=None, pool: int = 50):
         self.samples = samples
         self.seed = seed
         self.stroke_m = stroke_m
         self.fallback = fallback
+        self.profile = profile
+        self.pool = max(pool, samples)
         self._obs = None
         self._truth = None
 
@@ -63,11 +73,16 @@ class OracleDetector:
         d = float(np.median(d[d > 0])) if np.any(d > 0) else 0.5
         px_per_m = self._obs.K[1, 1] / d
         cfg = LabelConfig(jaw_px=max(PAD_WIDTH_M * px_per_m, 3.0), margin_px=max(0.006 * px_per_m, 2.0),
-                          max_open_px=(self.stroke_m - 0.004) * px_per_m, max_grasps=self.samples)
+                          max_open_px=(self.stroke_m - 0.004) * px_per_m,
+                          max_grasps=self.samples if self.profile is None else self.pool)
         labels = label_grasps(part_mask=part_mask, object_mask=obj, rng=np.random.default_rng(self.seed),
                               free_mask=seg == 0, config=cfg)
         if len(labels.grasps):
-            return np.concatenate([labels.grasps, labels.score[:, None]], axis=1).astype(np.float32)
+            g = np.concatenate([labels.grasps, labels.score[:, None]], axis=1).astype(np.float32)
+            if self.profile is not None:
+                ok = feasible_grasps(self.profile, g, self._obs, self._truth.table_z_m)
+                g = g[np.argsort(~ok, kind="stable")]
+            return g[: self.samples]
         if not self.fallback:
             return np.zeros((0, 6), np.float32)
         return principal_axis_grasp(part_mask, cfg.jaw_px, cfg.margin_px)[None]
@@ -109,11 +124,12 @@ class ModelDetector:
 
 
 def make_detector(detector: str, *, stroke_m: float, model: str = "default", samples: int | None = None,
-                  seed: int = 0):
+                  seed: int = 0, profile=None):
     """``stroke_m``: the gripper's (``profile.gripper.stroke_m``), the oracle's widest grasp; ``samples`` None:
-    the model's own default K (the oracle keeps 8 candidates)."""
+    the model's own default K (the oracle keeps 8 candidates); ``profile``: the robot's, by which the oracle
+    ranks its labels (``OracleDetector``)."""
     if detector == "oracle":
-        return OracleDetector(samples=samples or 8, seed=seed, stroke_m=stroke_m)
+        return OracleDetector(samples=samples or 8, seed=seed, stroke_m=stroke_m, profile=profile)
     if detector == "model":
         return ModelDetector(model, samples=samples, seed=seed)
     raise InputError(f"Unknown detector '{detector}' (model, oracle).")

@@ -31,11 +31,11 @@ import numpy as np
 from lgdkit.errors import BackendError, GripperError, SafetyError, UnreachableError
 from lgdkit.grasping.detectors import detect_fused
 from lgdkit.grasping.pose import (
-    FINGERTIP_BELOW_TCP_M,
     GraspPose,
     depth_cloud,
     flipped,
     grasp_pose_from_rect,
+    lowest_tcp_z_m,
     open_width_m,
     order_poses,
     table_height_m,
@@ -46,8 +46,6 @@ log = logging.getLogger(__name__)
 HOLD_S = 2.0
 PRE_GRASP_HEIGHT_M = 0.12
 LIFT_HEIGHT_M = 0.15
-TABLE_CLEARANCE_M = 0.0007
-"""The pad tips stay this far above the table top."""
 FRAME_INTERVAL_S = 1.0 / 30.0
 """Time between the frames fused for one detection (a camera's next frame)."""
 
@@ -151,7 +149,7 @@ def pick(robot, detector, prompt: str, calib=None, *, frames: int = 1, table_z_m
     cloud = depth_cloud(obs.depth_m, K, T_base_camera, dist)
     if table_z_m is None:
         table_z_m = table_height_m(cloud)
-    z_min = max(prof.workspace.min_xyz_m[2], table_z_m + FINGERTIP_BELOW_TCP_M + TABLE_CLEARANCE_M)
+    z_min = lowest_tcp_z_m(prof, table_z_m)
     plan, last_err = _plan(arm, prof, grasps, obs.depth_m, K, T_base_camera, dist, z_min, cloud, table_z_m)
     timings["plan"] = time.perf_counter() - t
     if plan is None:

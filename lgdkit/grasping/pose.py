@@ -30,6 +30,8 @@ PALM_ABOVE_TIPS_M = 0.055
 JAW_COLLISION_MARGIN_M = 0.004
 """Seen points more than this above a pad's tips, or less than this below the palm's underside, inside its
 footprint mean it would land on them."""
+TABLE_CLEARANCE_M = 0.0007
+"""The pad tips stay this far above the table top."""
 MIN_OBJECT_HEIGHT_M = 0.006
 """A rectangle whose central depth is less than this above the table has nothing between the jaws."""
 
@@ -158,12 +160,24 @@ def gripper_collides(pose: GraspPose, cloud_base: np.ndarray, open_width_m: floa
     return int(np.count_nonzero(hits)) >= min_points
 
 
+def _nothing_between_jaws(pose: GraspPose, table_z_m: float) -> bool:
+    return pose.top_z_m - table_z_m < MIN_OBJECT_HEIGHT_M
+
+
+def top_down_feasible(pose: GraspPose, cloud_base: np.ndarray, table_z_m: float, opening_m: float) -> bool:
+    """Whether a parallel gripper coming straight down can hold ``pose`` as far as the camera can tell: the
+    rectangle's centre stands at least ``MIN_OBJECT_HEIGHT_M`` above the table top ``table_z_m`` (something
+    between the jaws) and the gripper, open ``opening_m``, lands on nothing it sees (``gripper_collides``)."""
+    return not _nothing_between_jaws(pose, table_z_m) and not gripper_collides(pose, cloud_base, opening_m)
+
+
 def order_poses(poses: list, cloud_base: np.ndarray, table_z_m: float, open_width) -> list:
     """Candidates in the order to try them: the detector's (best first), except that those with nothing
     between the jaws (the depth in the rectangle's centre is within ``MIN_OBJECT_HEIGHT_M`` of the table
     top ``table_z_m``) go last, and before them those whose pads or palm would come down on something
-    (``gripper_collides`` with ``open_width(pose)``)."""
-    return sorted(poses, key=lambda ps: (ps.top_z_m - table_z_m < MIN_OBJECT_HEIGHT_M,
+    (``gripper_collides`` with ``open_width(pose)``). The order keeps them (a heuristic's false alarm must
+    not stop a robot); ``top_down_feasible`` is the same test as one verdict."""
+    return sorted(poses, key=lambda ps: (_nothing_between_jaws(ps, table_z_m),
                                          gripper_collides(ps, cloud_base, open_width(ps))))
 
 
@@ -178,6 +192,33 @@ def table_height_m(cloud_base: np.ndarray) -> float:
     if len(cloud_base) == 0:
         raise UnreachableError("The depth image has no valid readings.")
     return float(np.percentile(cloud_base[:, 2], 10))
+
+
+def lowest_tcp_z_m(prof, table_z_m: float) -> float:
+    """The lowest tool-centre point the loop sends the gripper to: the pads' tips ``TABLE_CLEARANCE_M``
+    above the table top, and inside the profile's workspace."""
+    return max(prof.workspace.min_xyz_m[2], table_z_m + FINGERTIP_BELOW_TCP_M + TABLE_CLEARANCE_M)
+
+
+def feasible_grasps(prof, grasps, obs, table_z_m: float | None = None) -> np.ndarray:
+    """For each image rectangle of ``grasps`` [N, >=5] on observation ``obs`` (its ``depth_m``, ``K`` and
+    ``T_base_camera``) and robot profile ``prof``: whether the grasp loop's top-down grasp for it is
+    ``top_down_feasible`` (bool [N]; a rectangle without valid depth is not). ``table_z_m`` None: estimated
+    from the depth (``table_height_m``), as the loop does without one."""
+    cloud = depth_cloud(obs.depth_m, obs.K, obs.T_base_camera)
+    ok = np.zeros(len(grasps), bool)
+    if len(cloud) == 0:
+        return ok
+    if table_z_m is None:
+        table_z_m = table_height_m(cloud)
+    z_min, stroke = lowest_tcp_z_m(prof, table_z_m), prof.gripper.stroke_m
+    for i, g in enumerate(grasps):
+        try:
+            pose = grasp_pose_from_rect(g, obs.depth_m, obs.K, obs.T_base_camera, stroke, z_min)
+        except UnreachableError:
+            continue
+        ok[i] = top_down_feasible(pose, cloud, table_z_m, open_width_m(pose, stroke))
+    return ok
 
 
 def flipped(T_base_tcp: np.ndarray) -> np.ndarray:

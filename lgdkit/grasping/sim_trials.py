@@ -342,8 +342,9 @@ def run_trial(robot, detector, trial: int, seed: int, scene: str = "single", pro
         elif stage == "held":
             lifted = _lifted_objects(robot, start_z)
 
-    picked = pick(robot, _BoundTruth(detector, Truth(target, part_index)), text, calib, frames=frames,
-                  table_z_m=robot.table_z_base_m(), observation=obs, on_stage=on_stage)
+    table_z = robot.table_z_base_m()
+    picked = pick(robot, _BoundTruth(detector, Truth(target, part_index, table_z)), text, calib, frames=frames,
+                  table_z_m=table_z, observation=obs, on_stage=on_stage)
     result = TrialResult(trial, seed, scene, text, _label(spec, target), False, None, picked.failure,
                          T_base_camera_source=picked.T_base_camera_source,
                          timings={"setup": setup_s, **picked.timings}, reason=picked.error)
@@ -444,7 +445,7 @@ def run_trials(prompt: str | None = None, backend: str = "sim", scene: str = "si
             raise InputError("The grasp loop needs an eye-to-hand calibration (camera fixed).")
     try:
         det = make_detector(detector, stroke_m=robot.profile.gripper.stroke_m, model=model, samples=samples,
-                            seed=seed)
+                            seed=seed, profile=robot.profile)
     except ModelFileError as err:
         raise ModelFileError(f"{err} Use --detector oracle to run the loop on ground-truth grasps.") from None
     if record_frames is not None:

@@ -166,6 +166,8 @@ def test_import_normalises_units_up_axis_and_size(library):
 def test_library_errors_are_one_line(library, tmp_path):
     with pytest.raises(InputError, match="not an asset library"):
         AssetLibrary(tmp_path)
+    with pytest.raises(InputError, match=r"a file, not an asset library folder \(give its folder"):
+        AssetLibrary(library / "assets.json")  # the index itself, not its folder
     broken = tmp_path / "broken"
     import shutil
 

@@ -69,6 +69,9 @@ class AssetLibrary:
 
         self.root = Path(root).expanduser().absolute()
         index = self.root / INDEX_FILE
+        if self.root.is_file():
+            hint = f" (give its folder, {self.root.parent})" if self.root.name == INDEX_FILE else ""
+            raise InputError(f"{self.root} is a file, not an asset library folder{hint}.")
         if not index.is_file():
             raise InputError(f"{self.root} is not an asset library (no {INDEX_FILE}); build one with "
                              "'lgdkit data assets build' (docs/formats.md, 'Asset libraries').")

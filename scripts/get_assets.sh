@@ -8,12 +8,25 @@
 # and 3 more pybullet_data objects; VERSION 4 adds the OCRTOC challenge's scanned household objects
 # (ChenEating716/pybullet-URDF-models). Each version keeps every record and file of the one before.
 # Sources and licences: docs/formats.md, "Asset libraries".
+# GIT_BASE (default https://github.com) prefixes the repositories' owner/name: a URL to clone from, or a local
+# folder of mirrors (DIR/owner/name, a git directory or a work tree), whose files at the recorded commit are
+# read out with scripts/git_export.py (snapshots lacking some blobs are fine: flat colours replace them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-assets}"
 VERSION="${2:-1}"
 SRC="${ASSET_SOURCES:-.asset_sources}"
 L=".venv/bin/lgdkit"
+GIT_BASE="${GIT_BASE:-https://github.com}"
+# repo OWNER/NAME COMMIT DEST: the repository's files at COMMIT in DEST
+repo() {
+    if [ -d "$GIT_BASE/$1" ]; then
+        .venv/bin/python scripts/git_export.py "$GIT_BASE/$1" "$2" "$3"
+    else
+        git clone -q "$GIT_BASE/$1" "$3"
+        git -C "$3" checkout -q "$2"
+    fi
+}
 case "$VERSION" in 1|2|3|4) ;; *) echo "get_assets.sh: VERSION must be 1, 2, 3 or 4, not '$VERSION'" >&2; exit 2;; esac
 mkdir -p "$SRC"
 # 1. Debian's sweethome3d-furniture (1.8-1): 820 OBJ models in .sh3f catalogues, CC0 and CC-BY 3.0.
@@ -24,8 +37,7 @@ fi
 # 2. YCB objects for pybullet: github.com/eleramp/pybullet-object-models at commit 57cc400 (the snapshot the
 #    default model's library was built from; its large texture images may be absent: flat colours replace them).
 if [ ! -d "$SRC/pybullet-object-models" ]; then
-    git clone -q https://github.com/eleramp/pybullet-object-models "$SRC/pybullet-object-models"
-    git -C "$SRC/pybullet-object-models" checkout -q 57cc400
+    repo eleramp/pybullet-object-models 57cc400 "$SRC/pybullet-object-models"
 fi
 EXTRA=()
 if [ "$VERSION" -ge 2 ]; then
@@ -41,8 +53,7 @@ if [ "$VERSION" -ge 2 ]; then
         # 5. YCB Google 16k scans with textures and CoACD convex parts: github.com/elpis-lab/YCB_Dataset at
         #    commit b7d8884 (repository MIT; the YCB meshes CC-BY 4.0). About 150 MB.
         if [ ! -d "$SRC/YCB_Dataset" ]; then
-            git clone -q https://github.com/elpis-lab/YCB_Dataset "$SRC/YCB_Dataset"
-            git -C "$SRC/YCB_Dataset" checkout -q b7d8884aff05a801df77486fbc87ebdc7716b309
+            repo elpis-lab/YCB_Dataset b7d8884aff05a801df77486fbc87ebdc7716b309 "$SRC/YCB_Dataset"
         fi
         EXTRA+=(--ycb16k "$SRC/YCB_Dataset/ycb")
     fi
@@ -51,8 +62,7 @@ if [ "$VERSION" -ge 2 ]; then
         #    github.com/ChenEating716/pybullet-URDF-models at commit 6428163 (repository MIT). About 300 MB; its
         #    largest texture images are absent from some snapshots (flat colours replace them).
         if [ ! -d "$SRC/pybullet-URDF-models" ]; then
-            git clone -q https://github.com/ChenEating716/pybullet-URDF-models "$SRC/pybullet-URDF-models"
-            git -C "$SRC/pybullet-URDF-models" checkout -q 64281636cc8293180280023d2ff8d49daaeac1c6
+            repo ChenEating716/pybullet-URDF-models 64281636cc8293180280023d2ff8d49daaeac1c6 "$SRC/pybullet-URDF-models"
         fi
         EXTRA+=(--ocrtoc "$SRC/pybullet-URDF-models/urdf_models/models")
     fi

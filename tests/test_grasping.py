@@ -303,6 +303,21 @@ def test_the_oracle_with_a_robot_profile_puts_the_labels_it_could_execute_first(
     assert np.array_equal(labels(prof, lambda g: np.arange(len(g)) >= 2), pool[2:6])
 
 
+def test_the_pre_grasp_floor_clears_the_tallest_thing_seen_not_a_few_stray_readings():
+    from lgdkit.grasping.loop import TRANSFER_CLEARANCE_M, transfer_floor_z_m
+    from lgdkit.grasping.pose import FINGERTIP_BELOW_TCP_M
+
+    rng = np.random.default_rng(0)
+    table = np.stack([rng.uniform(0.4, 0.8, 5000), rng.uniform(-0.2, 0.2, 5000), np.zeros(5000)], axis=1)
+    post = np.stack([np.full(60, 0.6), np.full(60, 0.1), np.linspace(0.0, 0.27, 60)], axis=1)  # a 27 cm brush
+    strays = np.array([[0.5, 0.0, 0.9]] * 5)  # flying pixels
+    lift = TRANSFER_CLEARANCE_M + FINGERTIP_BELOW_TCP_M
+    assert transfer_floor_z_m(table) == pytest.approx(lift)
+    # the 10th highest point: the strays take five, so the post's fifth highest
+    assert transfer_floor_z_m(np.concatenate([table, post, strays])) == pytest.approx(0.27 * 55 / 59 + lift)
+    assert transfer_floor_z_m(np.zeros((0, 3))) == float("-inf")
+
+
 def test_in_full_view_rejects_targets_cut_by_the_border():
     from lgdkit.grasping import in_full_view
 

@@ -12,8 +12,9 @@ the gripper needs a judge that sees the world (the simulator's ground truth, ``s
 2. ``grasp_pose_from_rect`` with the observation's ``K`` and ``T_base_camera`` (or a calibration file's)
    gives top-down tool poses; candidates are tried best first (``order_poses``), each also turned half a
    turn, until one is reachable (IK within the joint limits, the tool inside the workspace).
-3. Chained jerk-limited segments: home -> pre-grasp (12 cm above) -> grasp (slow, straight down) -> close
-   -> lift 15 cm (slow) -> hold 2 s.
+3. Chained jerk-limited segments: home -> pre-grasp (12 cm above the grasp, and high enough that the pads'
+   tips pass 3 cm over the tallest thing the camera sees, ``transfer_floor_z_m``) -> grasp (slow, straight
+   down) -> close -> lift 15 cm (slow) -> hold 2 s.
 
 Failures: ``no_grasp`` (nothing detected), ``unreachable``, ``safety``, ``gripper`` (a gripper error),
 ``execution`` (another backend error); with a completed motion, ``failure`` is None and the gripper checks
@@ -31,6 +32,7 @@ import numpy as np
 from lgdkit.errors import BackendError, GripperError, SafetyError, UnreachableError
 from lgdkit.grasping.detectors import detect_fused
 from lgdkit.grasping.pose import (
+    FINGERTIP_BELOW_TCP_M,
     GraspPose,
     depth_cloud,
     flipped,
@@ -45,6 +47,9 @@ log = logging.getLogger(__name__)
 
 HOLD_S = 2.0
 PRE_GRASP_HEIGHT_M = 0.12
+TRANSFER_CLEARANCE_M = 0.03
+"""The pre-grasp pose keeps the pads' tips at least this far above the tallest thing the camera sees
+(``transfer_floor_z_m``), so the move there from home passes over the scene."""
 LIFT_HEIGHT_M = 0.15
 FRAME_INTERVAL_S = 1.0 / 30.0
 """Time between the frames fused for one detection (a camera's next frame)."""
@@ -187,6 +192,17 @@ def pick(robot, detector, prompt: str, calib=None, *, frames: int = 1, table_z_m
     return result
 
 
+def transfer_floor_z_m(cloud_base: np.ndarray, rank: int = 10) -> float:
+    """The lowest tool-centre height at which the pads' tips clear the scene by ``TRANSFER_CLEARANCE_M``: its
+    ``rank``-th highest seen point (a few stray depth readings above the scene do not count) plus the
+    clearance and the tips' offset below the tool-centre point. -inf with no points."""
+    if len(cloud_base) == 0:
+        return float("-inf")
+    z = cloud_base[:, 2]
+    top = float(np.partition(z, len(z) - min(rank, len(z)))[len(z) - min(rank, len(z))])
+    return top + TRANSFER_CLEARANCE_M + FINGERTIP_BELOW_TCP_M
+
+
 def _plan(arm, prof, grasps, depth_m, K, T_base_camera, dist, z_min: float, cloud, table_z_m: float):
     """The first reachable candidate: ``((pose, to_pre, down, up), None)`` or ``(None, last error)``."""
     home = np.asarray(prof.arm.home_rad, float)
@@ -198,10 +214,11 @@ def _plan(arm, prof, grasps, depth_m, K, T_base_camera, dist, z_min: float, clou
         except UnreachableError as err:
             last_err = err
     stroke = prof.gripper.stroke_m
+    floor_z = transfer_floor_z_m(cloud)
     for pose in order_poses(poses, cloud, table_z_m, lambda ps: open_width_m(ps, stroke)):
         for T in (pose.T_base_tcp, flipped(pose.T_base_tcp)):
             pre, lift = T.copy(), T.copy()
-            pre[2, 3] += PRE_GRASP_HEIGHT_M
+            pre[2, 3] = max(T[2, 3] + PRE_GRASP_HEIGHT_M, floor_z)
             lift[2, 3] += LIFT_HEIGHT_M
             slow = prof.arm.approach_speed_scale
             try:

@@ -178,6 +178,52 @@ def script_exported(core: nn.Module, steps: int, samples: int, ddpm: bool) -> to
     return torch.jit.freeze(scripted, preserved_attrs=list(METHODS))
 
 
+EAGER_REPORT_BYTES = 512 * 1024
+"""TorchScript's compiler (``torch.jit.load`` compiles the saved code again) builds an error report eagerly
+for every value defined in only one branch of an ``if`` in a code file smaller than this, and lazily in a
+larger one (``reportSourceLocation`` in torch/csrc/jit/frontend/ir_emitter.cpp). Each report costs time in
+proportion to the file, and the frozen entry points hold thousands of such values (the inlined tokenizer's
+temporaries), so a small model's code loaded several times slower than a large model's (docs/deployment.md,
+"Load time")."""
+
+
+def pad_code_for_fast_load(path, scripted: torch.jit.ScriptModule) -> bool:
+    """Rewrite the TorchScript archive at ``path`` with the code file of ``scripted``'s class (where freezing
+    puts every entry point) padded by a trailing comment to ``EAGER_REPORT_BYTES``, so that ``torch.jit.load``
+    takes its lazy path; a file already that large is left alone. The records are copied unchanged otherwise
+    (a comment at the end moves no source position). Returns whether it rewrote the file."""
+    qualified = scripted._c._type().qualified_name()
+    code = "code/" + "/".join(qualified.split(".")[:-1]) + ".py"
+    reader = torch._C.PyTorchFileReader(str(path))
+    records = reader.get_all_records()
+    if code not in records or reader.get_record_size(code) >= EAGER_REPORT_BYTES:
+        return False
+    version = next(reader.get_record(v) for v in (".data/version", "version") if v in records)
+    tmp = f"{path}.pad.tmp"  # still matches sweep_stale_tmp's pattern if killed here
+    try:
+        writer = torch._C.PyTorchFileWriter(tmp)
+        writer.set_min_version(int(version))  # the writer writes the version record (and these) itself
+        written_by_writer = {"version", ".data/version", "byteorder", ".data/serialization_id"}
+        for name in records:
+            if name in written_by_writer:
+                continue
+            data = reader.get_record(name)
+            if name == code:
+                note = (b"\n# Padding (lgdkit.export.pad_code_for_fast_load): below 512 KiB of code TorchScript"
+                        b" builds an error report\n# for every value defined in one branch of an if, which"
+                        b" made this file load several times slower.\n")
+                fill = EAGER_REPORT_BYTES - len(data) - len(note)
+                data = data + note + (b"#" * 99 + b"\n") * (fill // 100 + 1)
+            writer.write_record(name, data, len(data))
+        writer.write_end_of_file()
+        del writer
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return True
+
+
 def sample_image(size: int = 224) -> np.ndarray:
     """A deterministic test picture (gradient + two coloured blocks) for the self-check."""
     y, x = np.mgrid[0:size, 0:size]
@@ -440,6 +486,7 @@ def _save_and_check(scripted, tmp, extra, model, twin, cfg, check_prompt, sample
     """Save the artifact to ``tmp`` and check the reloaded bytes against its eager twin (the core at the same
     precision): (``grasp_set_distance`` to the twin, to the fp32 eager model, seconds)."""
     torch.jit.save(scripted, tmp, _extra_files=extra)
+    pad_code_for_fast_load(tmp, scripted)
     script_s = time.perf_counter() - t0
     # self-check on the saved bytes, before the artifact replaces anything
     reloaded, _ = load_exported(tmp)

@@ -115,6 +115,35 @@ def test_export_is_frozen_with_every_entry_point_and_its_predictor_encodes_a_pro
     assert calls == ["grasp the mug"]
 
 
+def test_small_exports_are_padded_past_torchscripts_eager_error_reports_and_otherwise_unchanged(tiny_ckpt,
+                                                                                                   tmp_path):
+    from lgdkit.export import EAGER_REPORT_BYTES, pad_code_for_fast_load, script_exported, with_precision
+
+    model = load_model(tiny_ckpt)
+    scripted = script_exported(with_precision(model.core, "fp32"), 2, 3, False)
+    plain = tmp_path / "plain.ts"
+    torch.jit.save(scripted, str(plain))
+    before = torch._C.PyTorchFileReader(str(plain))
+    records = {n: before.get_record(n) for n in before.get_all_records()}
+    code = "code/" + "/".join(scripted._c._type().qualified_name().split(".")[:-1]) + ".py"
+    assert len(records[code]) < EAGER_REPORT_BYTES  # the tiny preset's code is small: the case padded
+    assert pad_code_for_fast_load(plain, scripted)
+    after = torch._C.PyTorchFileReader(str(plain))
+    padded = {n: after.get_record(n) for n in after.get_all_records()}
+    assert set(padded) == set(records) and len(padded[code]) >= EAGER_REPORT_BYTES
+    assert padded[code].startswith(records[code]) and set(padded[code][len(records[code]):].split(b"\n")[-2]) == {35}
+    assert all(padded[n] == records[n] for n in records if n not in (code, ".data/serialization_id"))
+    assert not pad_code_for_fast_load(plain, scripted)  # large enough now: left alone
+    assert not list(tmp_path.glob("*.tmp"))
+    img = torch.from_numpy(sample_image(64))
+    with torch.no_grad():
+        assert torch.equal(torch.jit.load(str(plain))(img, "grasp the mug", 3), scripted(img, "grasp the mug", 3))
+    # and export_model writes the padded artifact
+    export_model(str(tiny_ckpt), tmp_path / "lgd.ts", steps=2, samples=3)
+    out = torch._C.PyTorchFileReader(str(tmp_path / "lgd.ts"))  # (scripted again: another mangled name)
+    assert max(out.get_record_size(n) for n in out.get_all_records() if n.endswith(".py")) >= EAGER_REPORT_BYTES
+
+
 def test_unknown_precision_is_a_user_error(tiny_ckpt, tmp_path):
     from lgdkit.errors import InputError
 

@@ -6,7 +6,9 @@
 # VERSION 2 adds more household items of the same catalogue, pybullet_data's and robosuite's objects;
 # VERSION 3 adds the YCB objects' textured Google 16k scans (elpis-lab/YCB_Dataset), 13 more catalogue items
 # and 3 more pybullet_data objects; VERSION 4 adds the OCRTOC challenge's scanned household objects
-# (ChenEating716/pybullet-URDF-models). Each version keeps every record and file of the one before.
+# (ChenEating716/pybullet-URDF-models); VERSION 5 is version 4 with a real mass of their kind for the Sweet
+# Home 3D items whose catalogue gives none (versions 1-4: 250 kg/m^3 of the bounding box). Each version keeps
+# every record and file of the one before (version 5: all but those masses).
 # Sources and licences: docs/formats.md, "Asset libraries".
 # GIT_BASE (default https://github.com) prefixes the repositories' owner/name: a URL to clone from, or a local
 # folder of mirrors (DIR/owner/name, a git directory or a work tree), whose files at the recorded commit are
@@ -27,7 +29,7 @@ repo() {
         git -C "$3" checkout -q "$2"
     fi
 }
-case "$VERSION" in 1|2|3|4) ;; *) echo "get_assets.sh: VERSION must be 1, 2, 3 or 4, not '$VERSION'" >&2; exit 2;; esac
+case "$VERSION" in 1|2|3|4|5) ;; *) echo "get_assets.sh: VERSION must be 1, 2, 3, 4 or 5, not '$VERSION'" >&2; exit 2;; esac
 mkdir -p "$SRC"
 # 1. Debian's sweethome3d-furniture (1.8-1): 820 OBJ models in .sh3f catalogues, CC0 and CC-BY 3.0.
 if [ ! -d "$SRC/sweethome3d" ]; then
@@ -57,7 +59,7 @@ if [ "$VERSION" -ge 2 ]; then
         fi
         EXTRA+=(--ycb16k "$SRC/YCB_Dataset/ycb")
     fi
-    if [ "$VERSION" = 4 ]; then
+    if [ "$VERSION" -ge 4 ]; then
         # 6. OCRTOC's scanned objects (ocrtoc_materials, BSD; the YCB ones CC-BY 4.0) for pybullet:
         #    github.com/ChenEating716/pybullet-URDF-models at commit 6428163 (repository MIT). About 300 MB; its
         #    largest texture images are absent from some snapshots (flat colours replace them).
@@ -67,10 +69,11 @@ if [ "$VERSION" -ge 2 ]; then
         EXTRA+=(--ocrtoc "$SRC/pybullet-URDF-models/urdf_models/models")
     fi
     # The previous version's library beside it lends its V-HACD parts to the identical meshes (REUSE=DIR to
-    # name another): assets for version 2, assets_v2 for version 3, assets_v3 for version 4.
+    # name another): assets for version 2, assets_v2 for version 3, assets_v3 for version 4, assets_v4 for 5.
     DEFAULT_REUSE=assets
     [ "$VERSION" = 3 ] && DEFAULT_REUSE=assets_v2
     [ "$VERSION" = 4 ] && DEFAULT_REUSE=assets_v3
+    [ "$VERSION" = 5 ] && DEFAULT_REUSE=assets_v4
     REUSE="${REUSE:-$DEFAULT_REUSE}"
     if [ -f "$REUSE/assets.json" ] && [ "$(realpath "$REUSE")" != "$(realpath -m "$OUT")" ]; then
         EXTRA+=(--reuse-collisions "$REUSE")

@@ -715,6 +715,37 @@ def test_v4_imports_ocrtoc_scans_with_their_parts_licence_and_flat_colour_for_an
     assert len(err) == 1 and "holds none of the OCRTOC folders" in err[0]
 
 
+def test_v5_gives_catalogue_items_without_a_mass_a_real_one_and_changes_nothing_else(library_v3, tmp_path):
+    from lgdkit.scene import asset_import as ai
+
+    sh3d, ycb = _sources(tmp_path)
+    pb, rs = _v2_sources(tmp_path)
+    ycb16k, pb = _v3_sources(tmp_path)
+    ai.build_library(tmp_path / "lib", sweethome3d=sh3d, ycb=ycb, pybullet_data=pb, robosuite=rs, ycb16k=ycb16k,
+                     version=5, reuse_collisions=library_v3, progress=False)
+    v3 = {a["id"]: a for a in json.loads((library_v3 / "assets.json").read_text())["assets"]}
+    doc = json.loads((tmp_path / "lib" / "assets.json").read_text())
+    v5 = {a["id"]: a for a in doc["assets"]}
+    assert doc["version"] == 5 and set(v5) == set(v3)
+    remassed = set()
+    for aid, old in v3.items():
+        new = v5[aid]
+        assert {k: v for k, v in new.items() if k != "mass_kg"} == {k: v for k, v in old.items() if k != "mass_kg"}
+        box = round(max(0.02, min(1.5, ai.BOX_DENSITY * float(np.prod(old["size_m"])))), 3)
+        if old["source"] == "sweethome3d" and old["mass_kg"] == box:  # no catalogue mass: its kind's
+            assert new["mass_kg"] == ai.SH3D_MASS_KG[old["category"]], aid
+            remassed.add(old["category"])
+        else:  # a source's or a table's own mass stays
+            assert new["mass_kg"] == old["mass_kg"], aid
+    assert remassed == {"bowl", "mug", "ruler", "stapler", "teddy_bear"}
+    assert v5["sh3d_test_cc_0_teddy_bear"]["mass_kg"] == 0.3 and v5["sh3d_test_cc_0_book"]["mass_kg"] == 0.5
+    assert AssetLibrary(tmp_path / "lib").version == 5
+    # every category a catalogue item without a mass can have is in the table
+    cats = {c for c, _ in ai.SH3D_ITEMS.values()} | {c for c, *_ in ai.SH3D_ITEMS_V2.values()}
+    assert cats <= set(ai.SH3D_MASS_KG)
+    assert all(0.005 <= m <= 3.0 for m in ai.SH3D_MASS_KG.values())
+
+
 def test_v4_item_table_keeps_one_noun_per_category_and_a_third_unseen():
     from lgdkit.scene import asset_import as ai
     from lgdkit.scene.objects import CATEGORIES

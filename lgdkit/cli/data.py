@@ -110,12 +110,13 @@ def register(sub, verb: str, help_text: str) -> None:
                     help="the YCB Google 16k scans of elpis-lab/YCB_Dataset (its ycb/ folder; library version 3)")
     ab.add_argument("--ocrtoc", metavar="DIR", default=None,
                     help="the OCRTOC scans of ChenEating716/pybullet-URDF-models (its urdf_models/models/ folder; "
-                         "library version 4)")
-    ab.add_argument("--library-version", type=int, default=1, choices=(1, 2, 3, 4), metavar="{1,2,3,4}",
+                         "library version 4 or 5)")
+    ab.add_argument("--library-version", type=int, default=1, choices=(1, 2, 3, 4, 5), metavar="{1,2,3,4,5}",
                     help="which item tables to import: 1 (default) is the library the default model was "
                          "trained on, 2 adds 72 more household items and the pybullet_data and robosuite "
                          "sources, 3 adds 13 more catalogue items, 3 pybullet_data objects and the ycb16k "
-                         "source, 4 adds the ocrtoc source (docs/formats.md, 'Asset libraries')")
+                         "source, 4 adds the ocrtoc source, 5 gives the Sweet Home 3D items without a catalogue "
+                         "mass a real one of their kind (docs/formats.md, 'Asset libraries')")
     ab.add_argument("--reuse-collisions", metavar="LIBRARY", default=None,
                     help="an existing asset library: meshes byte-identical to one of its own take its collision "
                          "mesh instead of running V-HACD again (a version-2 build next to a version-1 library)")

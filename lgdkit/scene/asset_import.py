@@ -236,6 +236,36 @@ SH3D_ITEMS_V3 = {  # (category, noun, real longest side m, real mass kg)
     "scopia/billet-50-euros/billet-50-euros.obj": ("banknote", "banknote", 0.14, 0.001),
 }
 
+# Library version 5 (issue 15): the real mass (kg) of a household object of each kind, for the Sweet Home 3D
+# items whose catalogue gives none (versions 1-4 take ``BOX_DENSITY`` x their bounding box, which made a cap,
+# a hat or a teddy bear 1.5 kg and a pair of headphones 0.8 kg, heavier than the sim gripper's 10 N can hold).
+# Typical retail figures for the kind at a table-top size; food and drink as sold (a milk carton full), other
+# containers empty.
+SH3D_MASS_KG = {
+    "angle_grinder": 1.8, "apples": 0.8, "ashtray": 0.2, "baby_bottle": 0.1, "ball": 0.5, "bonsai": 1.2,
+    "book": 0.5, "bottle": 0.3, "bowl": 0.35, "box": 0.2, "bread": 0.4, "butter": 0.25, "cake": 1.0,
+    "calendar": 0.2, "camera": 0.45, "candle": 0.5, "cap": 0.1, "chessboard": 0.8, "clock": 0.2,
+    "coffee_press": 0.6, "comb": 0.02, "cup": 0.2, "cupcake": 0.06, "cutting_board": 0.6, "doll": 0.3,
+    "drill": 1.3, "electric_kettle": 1.1, "fan": 1.2, "flashlight": 0.15, "fork": 0.04, "fries": 0.15,
+    "fruit_bowl": 1.2, "game_console": 2.0, "gamepad": 0.2, "gift_box": 0.4, "glass": 0.25, "glasses": 0.03,
+    "glove": 0.05, "hairbrush": 0.08, "hamburger": 0.25, "hammer": 0.5, "handbag": 0.6, "hat": 0.15,
+    "headphones": 0.25, "helmet": 0.4, "hot_dog": 0.12, "jar": 0.4, "jigsaw_puzzle": 0.1, "jug": 0.3,
+    "juicer": 0.3, "kettle": 0.5, "keys": 0.08, "knife": 0.1, "knife_block": 1.5, "lantern": 0.4,
+    "letter_tray": 0.4, "lipstick": 0.02, "marker": 0.02, "milk_carton": 1.0, "mug": 0.33, "newspaper": 0.2,
+    "paddle": 0.17, "padlock": 0.1, "paper_towel": 0.5, "pasta_server": 0.05, "pen_holder": 0.2,
+    "pencil": 0.01, "perfume": 0.15, "phone": 0.2, "picture_frame": 0.4, "pill_bottle": 0.05, "plant": 0.8,
+    "plate": 0.4, "playing_cards": 0.1, "pliers": 0.15, "pot": 0.4, "projector": 2.5, "puzzle_cube": 0.1,
+    "radio": 1.0, "remote": 0.1, "ring": 0.01, "roast_chicken": 1.5, "ruler": 0.03, "salt_shaker": 0.1,
+    "sandwich_maker": 1.5, "saucepan": 1.2, "scale": 0.6, "scissors": 0.08, "screwdriver": 0.1,
+    "serving_spoon": 0.08, "shoe": 0.4, "skimmer": 0.1, "slippers": 0.3, "smoke_detector": 0.15,
+    "soap_bottle": 0.4, "socks": 0.06, "spatula": 0.06, "speaker": 0.8, "spice_rack": 1.0, "sponge": 0.03,
+    "spoon": 0.04, "spray_bottle": 0.5, "stapler": 0.2, "steak": 0.3, "sushi": 0.4, "tablet": 0.5,
+    "tape_dispenser": 0.3, "tape_measure": 0.2, "teapot": 0.8, "teddy_bear": 0.3, "thermometer": 0.1,
+    "toaster": 1.5, "towel": 0.2, "toy": 0.1, "toy_car": 0.3, "toy_cat": 0.2, "toy_chicken": 0.2,
+    "toy_deer": 0.15, "toy_plane": 0.15, "toy_rabbit": 0.2, "toy_train": 0.3, "tray": 0.5, "vase": 1.0,
+    "watch": 0.05, "wine_glass": 0.2, "xylophone": 0.4,
+}
+
 # Version 3: further pybullet_data objects (as ``PYBULLET_ITEMS``; the procedural library's duck, jenga block
 # and lego brick categories, so their nouns and splits).
 PYBULLET_ITEMS_V3 = {
@@ -719,6 +749,14 @@ def _normalise(v: np.ndarray, R: np.ndarray, scale_xyz: np.ndarray) -> np.ndarra
     return T
 
 
+def default_mass_kg(source: str, category: str, size_m, version: int) -> float:
+    """The mass of an item whose source gives none: from version 5 a Sweet Home 3D item's ``SH3D_MASS_KG``,
+    else ``BOX_DENSITY`` x its bounding box (between 0.02 and 1.5 kg)."""
+    if version >= 5 and source == "sweethome3d" and category in SH3D_MASS_KG:
+        return SH3D_MASS_KG[category]
+    return max(0.02, min(1.5, BOX_DENSITY * float(np.prod(size_m))))
+
+
 def _safe_id(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
 
@@ -1099,7 +1137,7 @@ def build_library(out_dir, sweethome3d=None, ycb=None, pybullet_data=None, robos
             "id": aid, "category": category, "noun": noun_of(category, noun), "split": category_split_of(category),
             "name": name, "source": source, "licence": lic_short, "licence_file": f"LICENSES/{lic_name}.txt",
             "author": author, "size_m": [round(float(s), 4) for s in size],
-            "mass_kg": round(float(mass if mass else max(0.02, min(1.5, BOX_DENSITY * float(np.prod(size))))), 3),
+            "mass_kg": round(float(mass if mass else default_mass_kg(source, category, size, version)), 3),
             "friction": 0.9, "color": color,
         })
         bar.update(1)

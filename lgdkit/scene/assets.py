@@ -30,7 +30,7 @@ from lgdkit.errors import DataFormatError, InputError
 ASSETS_FORMAT = "lgdkit-assets-1"
 INDEX_FILE = "assets.json"
 SPLITS = ("base", "new")
-LIBRARY_VERSIONS = (1, 2, 3, 4)
+LIBRARY_VERSIONS = (1, 2, 3, 4, 5)
 
 
 @dataclass(frozen=True)

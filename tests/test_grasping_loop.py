@@ -64,6 +64,28 @@ def test_pick_on_the_fake_robot_holds_the_box_and_does_not_claim_success():
     assert commands > 100  # the arm really moved: pre-grasp, down, lift
 
 
+def test_an_arm_pushed_off_its_path_by_the_close_still_lifts_from_where_it_is():
+    with create_robot("fake") as robot:
+        tol = robot.profile.arm.tracking_tolerance_rad
+        close = robot.gripper.close
+
+        def close_and_push(force):  # the close turns the wrist (joint 7) by twice the tolerance
+            out = close(force)
+            q = robot.arm._q
+            lo, hi = robot.arm.limits.position_min_rad[-1], robot.arm.limits.position_max_rad[-1]
+            robot.arm._q = q + np.eye(len(q))[-1] * 2 * tol * (1 if hi - q[-1] > q[-1] - lo else -1)
+            return out
+
+        robot.gripper.close = close_and_push
+        res = pick(robot, RectDetector(ACROSS_THE_BOX), "grasp the red box")
+        lifted_tcp = robot.arm.tcp_pose()
+    assert res.failure is None, res.error  # planned from the old start, the lift was refused ("safety")
+    assert res.holding is True
+    # the re-planned lift ends where the planned one would: above the grasp by the lift height
+    assert lifted_tcp[2, 3] > res.pose.T_base_tcp[2, 3] + 0.05
+    assert np.allclose(lifted_tcp[:3, :3], res.pose.T_base_tcp[:3, :3], atol=1e-3)  # and as it was planned
+
+
 def test_pick_beside_the_box_closes_on_nothing_and_says_missed():
     with create_robot("fake") as robot:
         res = pick(robot, RectDetector(ON_THE_TABLE), "grasp the red box")

@@ -170,7 +170,7 @@ def pick(robot, detector, prompt: str, calib=None, *, frames: int = 1, table_z_m
         arm.execute(to_pre)
         arm.execute(down)
         result.closed = grip.close(prof.gripper.default_force_n)
-        arm.execute(up)
+        arm.execute(lift_from_here(arm, prof, up))
         notify("lifted")
         robot.wait(HOLD_S)
         notify("held")
@@ -190,6 +190,17 @@ def pick(robot, detector, prompt: str, calib=None, *, frames: int = 1, table_z_m
     except GripperError as err:
         log.info("gripper status after the hold: %s", err)
     return result
+
+
+def lift_from_here(arm, prof, up):
+    """The planned lift ``up``, or, when closing on the object has pushed the arm further than its tracking
+    tolerance from where the lift starts (a heavy or wedged object), the same straight lift re-planned from
+    where the arm is, so that the loop lifts instead of refusing a trajectory that no longer starts at it."""
+    here = arm.joint_positions()
+    if np.max(np.abs(here - up.positions_rad[0])) <= prof.arm.tracking_tolerance_rad:
+        return up
+    return arm.plan_cartesian([arm.kinematics.fk(up.final_position)], q_start=here,
+                              speed_scale=prof.arm.approach_speed_scale, step_m=0.03)
 
 
 def transfer_floor_z_m(cloud_base: np.ndarray, rank: int = 10) -> float:

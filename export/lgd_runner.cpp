@@ -13,7 +13,8 @@
 // Grasps are in the original image's pixels, best first. Errors a user can cause print one line on stderr
 // and exit 2 (as lgdkit does).
 //
-// --runs N (timing mode): after the first call, --warmup more untimed calls (default 1), then N timed calls of
+// --runs N (timing mode): after the first call, --warmup more untimed calls (default 2: TorchScript profiles an
+// entry point's first call and optimises it during the second, both slow), then N timed calls of
 // forward (the prompt encoded each call) and, where the artifact has them, N of infer_tokens with the prompt
 // encoded once (encode_prompt): "latency_ms" gets their p50 / p95 (the percentiles of `lgdkit bench latency`).
 
@@ -456,7 +457,7 @@ int64_t parse_int(const std::string& flag, const char* value) {
 
 int run(int argc, char** argv) {
   std::vector<std::string> positional;
-  int64_t seed = 0, top_k = -1, threads = 0, runs = 0, warmup = 1;
+  int64_t seed = 0, top_k = -1, threads = 0, runs = 0, warmup = 2;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "-h" || a == "--help") {

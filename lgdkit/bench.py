@@ -47,7 +47,14 @@ class _Progress:
         self.bar.close()
 
 
-def _time(fn, runs: int, warmup: int = 1, tick=None) -> list:
+WARMUP_CALLS = 2
+"""Untimed calls before each figure, by default. TorchScript's profiling executor runs an entry point's first
+call profiled and optimises its graph during the second (``torch._C._jit_get_num_profiled_runs()`` is 1);
+both take several times a steady call (the default export, this AMD machine: 366 and 520 ms, then 72-85 ms;
+docs/deployment.md, "Warm-up"), so the timed calls start after them."""
+
+
+def _time(fn, runs: int, warmup: int = WARMUP_CALLS, tick=None) -> list:
     for _ in range(warmup):
         fn()
         if tick:
@@ -106,7 +113,7 @@ def _p(xs: list) -> dict:
 
 def bench_latency(model="default", runs: int = 5, steps: int | None = None, samples: int | None = None,
                   prompt: str = "grasp the red mug by its handle", image=None, threads: int | None = None,
-                  text_weights: str | None = None, ddpm: bool = False, ddpm_runs: int = 1, warmup: int = 1,
+                  text_weights: str | None = None, ddpm: bool = False, ddpm_runs: int = 1, warmup: int = WARMUP_CALLS,
                   show_progress: bool = True, precisions: tuple = ("fp32", "bf16", "int8"),
                   sweep_samples: tuple = (8,), sweep_threads: tuple = (1, 2), runner="auto") -> dict:
     """Latency figures in milliseconds (p50/p95), all measured in this one call on this machine.
@@ -260,7 +267,7 @@ EXPORT_SUFFIXES = (".ts", ".pt2")
 """What ``bench_exports`` times: the files ``lgdkit.load_model`` opens as exports."""
 
 
-def bench_exports(paths, runs: int = 5, warmup: int = 1, threads: int | None = None,
+def bench_exports(paths, runs: int = 5, warmup: int = WARMUP_CALLS, threads: int | None = None,
                   prompt: str = "grasp the red mug by its handle", image=None, show_progress: bool = True,
                   runner="auto") -> dict:
     """Latency of exports (``.ts`` TorchScript, ``.pt2`` AOTInductor), side by side in one run, through the

@@ -226,6 +226,20 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     assert r["cpp_runner"] is None and "not asked" in r["cpp_runner_note"]  # timed in tests/test_export_cpp.py
 
 
+def test_bench_warms_up_past_torchscripts_profiled_and_optimising_calls(capsys):
+    """Two untimed calls by default (``WARMUP_CALLS``): the profiling executor's profiled first call and the
+    optimising second one; the CLI says the same number."""
+    import torch
+
+    from lgdkit.bench import WARMUP_CALLS
+    from lgdkit.cli import main
+
+    assert WARMUP_CALLS == torch._C._jit_get_num_profiled_runs() + 1
+    with pytest.raises(SystemExit):
+        main(["bench", "latency", "--help"])
+    assert f"(default {WARMUP_CALLS}," in " ".join(capsys.readouterr().out.split())
+
+
 @pytest.mark.slow
 def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, monkeypatch):
     """The default run makes runs + warmup calls per figure, none of them a 1000-step DDPM sampling, and
@@ -249,7 +263,7 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
     assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None
     assert not any("DDPM" in m for m in logs)
     # 6 eager figures and the export's 2 (prompt per call, cached) of runs + warmup calls, and the stream
-    assert len(ticks) == 8 * (5 + 1) + 5
+    assert len(ticks) == 8 * (5 + bench.WARMUP_CALLS) + 5
     assert any("stream" in m for m in logs) and any("eager" in m for m in logs)
 
 

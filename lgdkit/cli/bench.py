@@ -15,7 +15,9 @@ def register(sub, verb: str, help_text: str) -> None:
                      help="'default' (embedded model) or a checkpoint directory; or export files (.ts, .pt2), "
                           "comma-separated, timed side by side through predict() (prompt each call and cached)")
     lat.add_argument("--runs", type=int, default=5, help="timed calls per figure (default 5)")
-    lat.add_argument("--warmup", type=int, default=1, help="untimed calls before each figure (default 1)")
+    lat.add_argument("--warmup", type=int, default=None,
+                     help="untimed calls before each figure (default 2, lgdkit.bench.WARMUP_CALLS: TorchScript "
+                          "profiles an entry point's first call and optimises it in the second, both slow)")
     lat.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the model's)")
     lat.add_argument("--samples", type=int, default=None, help="grasp samples K per query (default: the model's)")
     lat.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
@@ -83,7 +85,7 @@ def run_latency(args) -> int:
     if any(m.endswith(EXPORT_SUFFIXES) for m in models):
         return run_latency_exports(args, models, runner)
     r = bench_latency(args.model, runs=args.runs, steps=args.steps, samples=args.samples, threads=args.threads,
-                      text_weights=args.text_weights, ddpm=args.ddpm, ddpm_runs=args.ddpm_runs, warmup=args.warmup,
+                      text_weights=args.text_weights, ddpm=args.ddpm, ddpm_runs=args.ddpm_runs, warmup=_warmup(args),
                       show_progress=not args.quiet,
                       precisions=tuple(x.strip() for x in args.precisions.split(",") if x.strip()),
                       sweep_samples=_ints(args.sweep_samples, "--sweep-samples"),
@@ -127,7 +129,7 @@ def run_latency(args) -> int:
 def run_latency_exports(args, paths: list, runner="auto") -> int:
     from lgdkit.bench import bench_exports
 
-    r = bench_exports(paths, runs=args.runs, warmup=args.warmup, threads=args.threads, show_progress=not args.quiet,
+    r = bench_exports(paths, runs=args.runs, warmup=_warmup(args), threads=args.threads, show_progress=not args.quiet,
                       runner=runner)
     if args.json:
         print_json(r)
@@ -187,3 +189,9 @@ def run_sim(args) -> int:
     if any(row.get("failed_trials") for row in r["rows"]):
         print("  each failed trial (prompt, target, why): --json")
     return 0
+
+
+def _warmup(args) -> int:
+    from lgdkit.bench import WARMUP_CALLS
+
+    return WARMUP_CALLS if args.warmup is None else args.warmup

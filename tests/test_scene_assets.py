@@ -287,6 +287,11 @@ def test_sim_grasp_loop_sees_asset_objects(library):
     res = run_trials("grasp the stapler", scene="single", seed=0, trials=1, detector="oracle",
                      assets=str(library))
     assert len(res) == 1 and res[0].target.endswith("stapler")
+    from lgdkit.grasping.sim_trials import bench_sim
+
+    r = bench_sim(trials=1, detectors=("oracle",), scenes=("single",), assets=str(library))
+    assert r["assets"] == str(library) and r["assets_version"] == 1  # a version-1 index names no version
+    assert bench_sim(trials=1, detectors=("oracle",), scenes=("single",))["assets_version"] is None
 
 
 def _v2_sources(tmp: Path) -> tuple[Path, Path]:

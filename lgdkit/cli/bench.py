@@ -177,7 +177,8 @@ def run_sim(args) -> int:
         print_json(r)
         return 0
     print(f"sim grasping: {r['trials']} trials per scene, seed {r['seed']}, profile {r['profile']}, gripper "
-          f"{r['gripper']}, T_base_camera from {r['T_base_camera_source']}")
+          f"{r['gripper']}, T_base_camera from {r['T_base_camera_source']}"
+          + (f", assets {r['assets']} (library version {r['assets_version']})" if r["assets"] else ""))
     print(f"  {'detector':8s} {'scene':9s} {'success':>7s} {'wrong-obj':>9s} {'s/trial':>7s}  failures")
     for row in r["rows"]:
         if "error" in row:

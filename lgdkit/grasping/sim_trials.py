@@ -492,7 +492,8 @@ def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors
     camera, so ``profile`` defaults to ``iiwa_2f85_sim_fixed_camera`` then (else ``iiwa_2f85_sim``).
     ``assets``: an asset library folder whose real objects join the scenes.
 
-    Returns ``{"trials", "seed", "profile", "gripper", "T_base_camera_source", "rows": [{"detector",
+    Returns ``{"trials", "seed", "profile", "gripper", "assets", "assets_version" (the library's version, None
+    without one), "T_base_camera_source", "rows": [{"detector",
     "scene", "trials", "success_rate", "wrong_object_rate", "mean_trial_s", "failures", "failed_trials"} |
     {"detector", "scene", "error"}]}`` (``failed_trials``: {"trial", "prompt", "target", "failure", "lifted",
     "reason"} of each trial that did not succeed); a detector that cannot run (no model yet) gets an
@@ -518,5 +519,11 @@ def bench_sim(trials: int = 30, seed: int = 0, model: str = "default", detectors
                 continue
             summary = summarize(res)
             rows.append({"detector": det, "scene": scene, **{k: v for k, v in summary.items() if k != "summary"}})
+    version = None
+    if assets is not None:
+        from lgdkit.scene.assets import load_assets
+
+        version = load_assets(assets).version  # the masses differ between versions (docs/formats.md)
     return {"trials": trials, "seed": seed, "profile": profile, "gripper": gripper, "assets": assets,
+            "assets_version": version,
             "T_base_camera_source": "calibration file" if calib else "sim ground truth", "rows": rows}

@@ -180,6 +180,26 @@ def test_bad_settings_are_input_errors(tmp_path):
             generate_dataset(tmp_path / "bad", 1, progress=False, **kwargs)
 
 
+def test_objects_sets_how_many_objects_a_scene_holds_and_is_checked(tmp_path, capsys):
+    import json
+
+    from lgdkit.cli import main
+    from lgdkit.data.synthetic import MAX_OBJECTS
+
+    assert main(["data", "generate", str(tmp_path / "c"), "--scenes", "4", "--seed", "3", "--objects", "5", "8",
+                 "--quiet"]) == 0
+    counts = [len(json.loads(line)["objects"]) for line in (tmp_path / "c" / "scenes.jsonl").read_text().splitlines()]
+    assert len(counts) == 4 and all(c <= 8 for c in counts) and sum(counts) / 4 >= 4.5  # (1-8 averages 4.5)
+    info = json.loads((tmp_path / "c" / "info.json").read_text())
+    assert info["config"]["n_objects"] == [5, 8]
+    capsys.readouterr()
+    for bad in (["0", "3"], ["4", "2"], ["1", str(MAX_OBJECTS + 1)]):
+        assert main(["data", "generate", str(tmp_path / "bad"), "--scenes", "1", "--objects", *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "n_objects" in err[0], err
+    assert not (tmp_path / "bad").exists()
+
+
 def test_output_and_size_are_checked_before_any_work(tmp_path, capsys):
     from lgdkit.cli import main
 

@@ -57,6 +57,9 @@ def register(sub, verb: str, help_text: str) -> None:
                    help="largest camera tilt from straight down, degrees (default 25; at most 60)")
     g.add_argument("--camera-dist", type=float, nargs=2, default=None, metavar=("NEAR", "FAR"),
                    help="range of the camera's distance to the table, metres (default 0.38 0.58)")
+    g.add_argument("--objects", type=int, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="range of the number of objects per scene (default 1 8; at most 12): 5 8 makes "
+                        "cluttered scenes like the sim's")
     g.add_argument("--renderer", default=None, choices=["tiny", "egl", "mitsuba"],
                    help="RGB renderer: tiny (pybullet's TinyRenderer, default), egl (pybullet's OpenGL renderer, "
                         "software Mesa without a GPU) or mitsuba (Mitsuba 3's path tracer, pip install "
@@ -163,7 +166,7 @@ def run_generate(args) -> int:
                                split=args.split, style=args.style, distractors=args.distractors,
                                assets=args.assets, asset_prob=args.asset_prob, max_tilt_deg=args.max_tilt,
                                camera_dist_m=args.camera_dist, shard=args.shard, engine=args.engine,
-                               renderer=args.renderer)
+                               renderer=args.renderer, n_objects=args.objects)
     print_json(summary)
     # stdout is the JSON summary only; the hint is for the person at the terminal
     print(f"next: lgdkit data show {args.out} --index 0 --out sample.png", file=sys.stderr)

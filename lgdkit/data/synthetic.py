@@ -31,6 +31,9 @@ SPLIT_CHOICES = ("all", "base", "new")
 DISTRACTOR_CHOICES = ("split", "all")
 MIN_SIZE_PX, MAX_SIZE_PX = 32, 2048
 """Image sides ``generate_dataset`` renders (pybullet's renderer allocates W x H buffers several times over)."""
+MAX_OBJECTS = 12
+"""The most objects ``generate_dataset`` puts in a scene (``SynthConfig.n_objects``); a scene may hold fewer
+(an object that cannot be placed without overlap, or falls off the table while settling, is left out)."""
 
 
 @dataclass
@@ -308,7 +311,8 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                      config: SynthConfig | None = None, distractors: str | None = None,
                      assets: str | None = None, asset_prob: float | None = None,
                      max_tilt_deg: float | None = None, camera_dist_m: tuple | None = None,
-                     shard: tuple | str | None = None, engine: str = "local", renderer: str | None = None) -> dict:
+                     shard: tuple | str | None = None, engine: str = "local", renderer: str | None = None,
+                     n_objects: tuple | None = None) -> dict:
     """Generate (or continue) a synthetic dataset of ``scenes`` scenes in ``out_dir``.
 
     Deterministic for ``seed`` and the settings, independent of ``workers``; re-running with the same
@@ -318,7 +322,8 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
     ``i % N == K`` (``lgdkit.shard``); the N shards' folders merge (``lgdkit.data.shards``) into the unsharded
     dataset, scene ids stay global. ``engine``: "local" (``workers`` processes here) or "ray" (Ray tasks on
     the cluster at RAY_ADDRESS, or a local Ray of ``workers`` CPUs; ``lgdkit.data.engines``). ``renderer``:
-    one of ``lgdkit.scene.camera.RENDERERS`` (``SynthConfig.renderer``). Returns a summary:
+    one of ``lgdkit.scene.camera.RENDERERS`` (``SynthConfig.renderer``). ``n_objects``: (min, max) objects per
+    scene (``SynthConfig.n_objects``, at most ``MAX_OBJECTS``). Returns a summary:
     scenes/samples written now and in total, grasps per sample, elapsed seconds, scenes per second.
     """
     from lgdkit.data.native import NativeWriter
@@ -342,13 +347,18 @@ def generate_dataset(out_dir, scenes: int, seed: int = 0, size: int = 224, worke
                          **({"asset_prob": asset_prob} if asset_prob is not None else {}),
                          **({"max_tilt_deg": max_tilt_deg} if max_tilt_deg is not None else {}),
                          **({"camera_dist_m": tuple(camera_dist_m)} if camera_dist_m is not None else {}),
-                         **({"renderer": renderer} if renderer is not None else {})})
+                         **({"renderer": renderer} if renderer is not None else {}),
+                         **({"n_objects": tuple(n_objects)} if n_objects is not None else {})})
     if cfg.distractors not in DISTRACTOR_CHOICES:
         raise InputError(f"Unknown distractors {cfg.distractors!r}; use one of {', '.join(DISTRACTOR_CHOICES)}.")
     if not 0.0 <= cfg.asset_prob <= 1.0:
         raise InputError(f"asset_prob must be between 0 and 1, got {cfg.asset_prob}.")
     if not 0.0 <= cfg.max_tilt_deg <= 60.0:
         raise InputError(f"max_tilt_deg must be between 0 and 60 degrees, got {cfg.max_tilt_deg}.")
+    n_obj = tuple(cfg.n_objects)
+    if len(n_obj) != 2 or not all(isinstance(v, int) for v in n_obj) or not 1 <= n_obj[0] <= n_obj[1] <= MAX_OBJECTS:
+        raise InputError(f"n_objects must be (min, max) whole numbers with 1 <= min <= max <= {MAX_OBJECTS}, got "
+                         f"{list(cfg.n_objects)}.")
     dist = tuple(cfg.camera_dist_m)
     if len(dist) != 2 or not 0.15 <= dist[0] <= dist[1] <= 1.5:
         raise InputError(f"camera_dist_m must be (near, far) with 0.15 <= near <= far <= 1.5 m, got "

@@ -181,10 +181,10 @@ def script_exported(core: nn.Module, steps: int, samples: int, ddpm: bool) -> to
 EAGER_REPORT_BYTES = 512 * 1024
 """TorchScript's compiler (``torch.jit.load`` compiles the saved code again) builds an error report eagerly
 for every value defined in only one branch of an ``if`` in a code file smaller than this, and lazily in a
-larger one (``reportSourceLocation`` in torch/csrc/jit/frontend/ir_emitter.cpp). Each report costs time in
-proportion to the file, and the frozen entry points hold thousands of such values (the inlined tokenizer's
-temporaries), so a small model's code loaded several times slower than a large model's (docs/deployment.md,
-"Load time")."""
+larger one (``reportSourceLocation`` in torch/csrc/jit/frontend/ir_emitter.cpp; py-spy puts the eager
+reports' time in ``StringCordView::find`` over the file's text). The frozen entry points hold thousands of
+such values (the inlined tokenizer's temporaries), so a small model's code loaded several times slower than
+a large model's (docs/deployment.md, "Load time")."""
 
 
 def pad_code_for_fast_load(path, scripted: torch.jit.ScriptModule) -> bool:

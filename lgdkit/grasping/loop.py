@@ -209,8 +209,8 @@ def transfer_floor_z_m(cloud_base: np.ndarray, rank: int = 10) -> float:
     clearance and the tips' offset below the tool-centre point. -inf with no points."""
     if len(cloud_base) == 0:
         return float("-inf")
-    z = cloud_base[:, 2]
-    top = float(np.partition(z, len(z) - min(rank, len(z)))[len(z) - min(rank, len(z))])
+    k = len(cloud_base) - min(rank, len(cloud_base))  # the rank-th highest, in ascending order
+    top = float(np.partition(cloud_base[:, 2], k)[k])
     return top + TRANSFER_CLEARANCE_M + FINGERTIP_BELOW_TCP_M
 
 

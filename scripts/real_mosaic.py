@@ -13,6 +13,9 @@ image's quadrant: the grounding error on real pixels. Each image is a target onc
 ``--split-from DATA``: a native dataset whose ``category_split`` (its training categories, "base") decides
 each name's split: a name whose category (spaces as underscores) is a base category is "base", else "new".
 Deterministic for a given input and ``--seed``. A development set, like its source: never train on it.
+
+``--format native`` mosaics a rendered dataset of one object per scene (``lgdkit data generate --objects 1 1``)
+the same way: the control that tells the mosaic's own difficulty from the photographs'.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("real_set", type=Path, help="a real benchmark folder (scripts/real_bench.py OUT/<source>)")
     ap.add_argument("out", type=Path, help="the native dataset to write (must not exist)")
-    ap.add_argument("--format", required=True, choices=["cornell", "jacquard"])
+    ap.add_argument("--format", required=True, choices=["cornell", "jacquard", "native"])
     ap.add_argument("--split-from", type=Path, required=True, help="a native dataset naming the base categories")
     ap.add_argument("--rounds", type=int, default=2, help="how often each image is a target (default 2)")
     ap.add_argument("--seed", type=int, default=0)

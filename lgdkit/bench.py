@@ -15,6 +15,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Tuple
 
 import numpy as np
 import torch
@@ -111,6 +112,65 @@ def _p(xs: list) -> dict:
     return {"p50_ms": round(_pct(xs, 0.5), 1), "p95_ms": round(_pct(xs, 0.95), 1)}
 
 
+class _ExportStages(torch.nn.Module):
+    """The export's stages one by one: the fp32 artifact's arithmetic (``lgdkit.export.with_precision``),
+    scripted and frozen the way ``lgdkit export`` freezes it, with one entry point per stage, so that the
+    split explains the TorchScript figure rather than the eager model's."""
+
+    def __init__(self, core: torch.nn.Module, steps: int, samples: int):
+        super().__init__()
+        self.core = core
+        self.steps = steps
+        self.samples = samples
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.core.encode_image(images)
+
+    @torch.jit.export
+    def text(self, prompt: str) -> Tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            return self.core.encode_prompt(prompt)
+
+    @torch.jit.export
+    def vision(self, images: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.core.encode_image(images)
+
+    @torch.jit.export
+    def fusion(self, patches: torch.Tensor, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.core.head.fuse(patches, tokens, mask)[0]
+
+    @torch.jit.export
+    def sampling(self, patches: torch.Tensor, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.core.sample(patches, tokens, mask, 0, self.steps, self.samples, False)[1]
+
+
+STAGES = ("text", "vision", "fusion", "sampling")
+SPLIT_KEYS = {"text": "text_encoder", "vision": "vision_encoder", "fusion": "fusion", "sampling": "sampling"}
+"""The stages' names in the figures (``split_p50_ms``, ``torchscript_split_p50_ms``)."""
+
+
+def export_stage_split(core, lb: torch.Tensor, prompt: str, steps: int, samples: int, runs: int, warmup: int,
+                       tick=None) -> dict:
+    """p50 ms of each stage of the fp32 export (``_ExportStages``), timed round-robin; sampling without the
+    fusion it starts with, as in the eager split."""
+    from lgdkit.export import with_precision
+
+    stages = torch.jit.freeze(torch.jit.script(_ExportStages(with_precision(core, "fp32"), steps, samples).eval()),
+                              preserved_attrs=list(STAGES))
+    with torch.no_grad():
+        tokens, mask = stages.text(prompt)
+        patches = stages.vision(lb)
+        times = _interleaved({"text": lambda: stages.text(prompt), "vision": lambda: stages.vision(lb),
+                              "fusion": lambda: stages.fusion(patches, tokens, mask),
+                              "sampling": lambda: stages.sampling(patches, tokens, mask)}, runs, warmup, tick)
+    split = {SPLIT_KEYS[k]: _pct(times[k], 0.5) for k in STAGES}
+    split["sampling"] = max(0.0, split["sampling"] - split["fusion"])
+    return split
+
+
 def bench_latency(model="default", runs: int = 5, steps: int | None = None, samples: int | None = None,
                   prompt: str = "grasp the red mug by its handle", image=None, threads: int | None = None,
                   text_weights: str | None = None, ddpm: bool = False, ddpm_runs: int = 1, warmup: int = WARMUP_CALLS,
@@ -157,7 +217,7 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                                                      if int(k) != samples and "fp32" in precisions]
     threads_run = torch.get_num_threads()
     sweep_threads = tuple(dict.fromkeys([threads_run] + [int(t) for t in sweep_threads]))  # the run's first
-    bar = _Progress(6 * n + runs + (ddpm_runs if ddpm else 0) + 2 * n * len(variants) * len(sweep_threads),
+    bar = _Progress(10 * n + runs + (ddpm_runs if ddpm else 0) + 2 * n * len(variants) * len(sweep_threads),
                     show_progress)
     try:
         with torch.no_grad():
@@ -188,6 +248,8 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                                       if hasattr(core.head, "fuse") else None),
                      "sampling": _flops(lambda: core.sample(patches, cache[0], cache[1], 0, steps, samples, False))}
             flops["sampling"] = max(0, flops["sampling"] - flops["fusion"])
+            bar.stage("stages of the fp32 export", 4 * n)
+            ts_split = export_stage_split(core, lb, prompt, steps, samples, runs, warmup, bar.tick)
             peak = {"fp32": round(peak_gflops(torch.float32), 1)}
             if torch.ops.mkldnn._is_mkldnn_bf16_supported():
                 peak["bf16"] = round(peak_gflops(torch.bfloat16), 1)
@@ -252,6 +314,8 @@ def bench_latency(model="default", runs: int = 5, steps: int | None = None, samp
                          "fusion": round(_pct(fusion, 0.5), 1), "sampling": round(sampling_only, 1)},
         "stage_gflop": {k: round(v / 1e9, 3) for k, v in flops.items()},
         "stage_gflops_per_s": {k: round(flops[k] / 1e6 / max(ms, 1e-6), 1) for k, ms in split.items()},
+        "torchscript_split_p50_ms": {k: round(ms, 1) for k, ms in ts_split.items()},
+        "torchscript_stage_gflops_per_s": {k: round(flops[k] / 1e6 / max(ms, 1e-6), 1) for k, ms in ts_split.items()},
         "peak_gflops_per_s": peak,
         "torchscript_variants": table,
         "best_threads": min(fp32_k, key=lambda r: r["p50_ms"])["threads"] if fp32_k else None,

@@ -218,12 +218,40 @@ def test_bench_latency_reports_every_figure(tiny_ckpt):
     assert r["peak_gflops_per_s"]["fp32"] > 0
     for stage in ("vision_encoder", "fusion", "sampling", "text_encoder"):
         assert r["stage_gflop"][stage] > 0 and r["stage_gflops_per_s"][stage] > 0, stage
+        # the same stages as the fp32 export computes them (sampling net of its fusion, which can round to 0)
+        assert r["torchscript_split_p50_ms"][stage] >= 0 and r["torchscript_stage_gflops_per_s"][stage] >= 0
+        assert stage == "sampling" or r["torchscript_split_p50_ms"][stage] > 0, stage
     # fp32 at K = 2 and 3, bf16 and int8 at K = 2; each at 1 and 2 threads, prompt per call and cached
     cells = {(v["precision"], v["samples"], v["threads"], v["prompt"]) for v in r["torchscript_variants"]}
     assert cells == {(p, k, t, how) for p, k in [("fp32", 2), ("fp32", 3), ("bf16", 2), ("int8", 2)]
                      for t in (1, 2) for how in ("prompt each call", "cached prompt")}
     assert r["best_threads"] in (1, 2) and {e["precision"] for e in r["exports"]} == {"fp32", "bf16", "int8"}
     assert r["cpp_runner"] is None and "not asked" in r["cpp_runner_note"]  # timed in tests/test_export_cpp.py
+
+
+def test_the_export_stage_split_times_the_fp32_exports_arithmetic(tiny_ckpt):
+    """``lgdkit bench latency``'s TorchScript split scripts and freezes the stages of the fp32 export's eager
+    twin: each stage gives that twin's numbers (so the times are of what the artifact computes)."""
+    import torch
+
+    from lgdkit import load_model
+    from lgdkit.bench import STAGES, _ExportStages
+    from lgdkit.export import sample_image, with_precision
+
+    m = load_model(str(tiny_ckpt))
+    twin = with_precision(m.core, "fp32")
+    stages = torch.jit.freeze(torch.jit.script(_ExportStages(twin, 2, 3).eval()), preserved_attrs=list(STAGES))
+    lb, *_ = twin.letterbox(torch.from_numpy(sample_image(m.cfg.image_size)))
+    with torch.no_grad():
+        tokens, mask = twin.encode_prompt("grasp the red mug")
+        patches = twin.encode_image(lb)
+        st_tokens, st_mask = stages.text("grasp the red mug")
+        assert torch.allclose(st_tokens, tokens, atol=1e-5) and torch.equal(st_mask, mask)
+        assert torch.allclose(stages.vision(lb), patches, atol=1e-4)
+        assert torch.allclose(stages.fusion(patches, tokens, mask), twin.head.fuse(patches, tokens, mask)[0],
+                              atol=1e-5)
+        assert torch.allclose(stages.sampling(patches, tokens, mask),
+                              twin.sample(patches, tokens, mask, 0, 2, 3, False)[1], atol=1e-4)
 
 
 def test_bench_warms_up_past_torchscripts_profiled_and_optimising_calls(capsys):
@@ -262,8 +290,9 @@ def test_bench_latency_by_default_skips_ddpm_and_counts_its_calls(tiny_ckpt, mon
         logging.getLogger("lgdkit.bench").removeHandler(handler)
     assert r["runs"] == 5 and r["ddpm1000_p50_ms"] is None and r["ddim_speedup"] is None
     assert not any("DDPM" in m for m in logs)
-    # 6 eager figures and the export's 2 (prompt per call, cached) of runs + warmup calls, and the stream
-    assert len(ticks) == 8 * (5 + bench.WARMUP_CALLS) + 5
+    # 6 eager figures, the fp32 export's 4 stages and the export's 2 (prompt per call, cached) of runs + warmup
+    # calls, and the stream
+    assert len(ticks) == 12 * (5 + bench.WARMUP_CALLS) + 5
     assert any("stream" in m for m in logs) and any("eager" in m for m in logs)
 
 

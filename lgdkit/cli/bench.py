@@ -10,7 +10,8 @@ def register(sub, verb: str, help_text: str) -> None:
     kinds = p.add_subparsers(dest="bench", metavar="KIND", required=True)
     lat = kinds.add_parser("latency", help="eager vs TorchScript, DDIM (vs DDPM-1000 with --ddpm), per-stage split, "
                                            "stream FPS", description="Latency of one query, measured on this machine: "
-                           "eager vs TorchScript, the per-stage split, stream FPS; DDPM-1000 with --ddpm.")
+                           "eager vs TorchScript, the per-stage split of each (the fp32 export's stages scripted "
+                           "as exported), stream FPS; DDPM-1000 with --ddpm.")
     lat.add_argument("--model", default="default",
                      help="'default' (embedded model) or a checkpoint directory; or export files (.ts, .pt2), "
                           "comma-separated, timed side by side through predict() (prompt each call and cached)")
@@ -103,13 +104,14 @@ def run_latency(args) -> int:
     else:
         print(f"  sampler: DDIM {r['ddim_steps']} steps p50 {r['ddim_p50_ms']} ms vs DDPM 1000 steps "
               f"{r['ddpm1000_p50_ms']} ms ({r['ddim_speedup']}x)")
-    s = r["split_p50_ms"]
-    print(f"  split p50: text {s['text_encoder']} ms, vision {s['vision_encoder']} ms, fusion {s['fusion']} ms, "
-          f"sampling {s['sampling']} ms")
-    g, peak = r["stage_gflops_per_s"], r["peak_gflops_per_s"]
-    print(f"  achieved GFLOP/s (GFLOP per call) vs the matmul peak of this run ({peak['fp32']} GFLOP/s fp32"
-          + (f", {peak['bf16']} bf16" if "bf16" in peak else "") + "): "
-          + ", ".join(f"{k.split('_')[0]} {g[k]} ({r['stage_gflop'][k]})" for k in g))
+    peak = r["peak_gflops_per_s"]
+    print("  split p50 and achieved GFLOP/s (GFLOP per call: "
+          + ", ".join(f"{k.split('_')[0]} {v}" for k, v in r["stage_gflop"].items())
+          + f") vs the matmul peak of this run ({peak['fp32']} GFLOP/s fp32"
+          + (f", {peak['bf16']} bf16" if "bf16" in peak else "") + "):")
+    for label, s, g in (("eager", r["split_p50_ms"], r["stage_gflops_per_s"]),
+                        ("fp32 export", r["torchscript_split_p50_ms"], r["torchscript_stage_gflops_per_s"])):
+        print(f"    {label:12s}" + ", ".join(f"{k.split('_')[0]} {s[k]} ms ({g[k]})" for k in s))
     print("  TorchScript exports (round-robin, same load):  precision  K  threads  prompt             p50    p95")
     for v in r["torchscript_variants"]:
         print(f"  {'':46s}{v['precision']:9s} {v['samples']:3d} {v['threads']:6d}   {v['prompt']:17s} "

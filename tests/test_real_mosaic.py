@@ -99,3 +99,36 @@ def test_bad_input_is_one_line(tmp_path):
     with pytest.raises(SystemExit, match="pcd0102r.png"):
         real_mosaic.main([str(tmp_path / "real"), str(tmp_path / "o3"), "--format", "cornell",
                           "--split-from", str(tmp_path / "train")])
+
+
+def test_native_renders_mosaic_too(tmp_path):
+    """``--format native``: the rendered control, one object per scene, its sample's grasps and split."""
+    from lgdkit.data.native import NativeWriter, encode_seg
+
+    src = tmp_path / "renders"
+    cats = ["mug", "drill", "shoe", "kettle"]
+    eye = [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]
+    with NativeWriter(src, {"category_split": {"base": cats[:2], "new": cats[2:]}}) as w:
+        for k, c in enumerate(cats):
+            obj = np.full((224, 224), -1)
+            obj[80:140, 80:140] = 0
+            w.write_scene({"scene_id": f"s{k}", "camera": {"K": [[200.0, 0, 112], [0, 200.0, 112], [0, 0, 1]],
+                                                           "T_world_camera": eye, "width": 224, "height": 224},
+                           "objects": [{"id": 0, "category": c, "color": "red", "size_word": None,
+                                        "parts": ["body"], "pose": [0, 0, 0, 0, 0, 0, 1.0]}]},
+                          np.full((224, 224, 3), 30 * k, np.uint8), None, encode_seg(obj, np.zeros_like(obj)),
+                          [{"prompt": f"grasp the {c}", "split": "base", "grasps": [[110.0, 100.0, 30, 10, 0.5]],
+                            "target": {"object_id": 0, "category": c, "color": "red", "part": None}}])
+    split_from = tmp_path / "train"
+    split_from.mkdir()
+    (split_from / "info.json").write_text(json.dumps({"category_split": {"base": ["mug", "shoe"], "new": []}}))
+    assert real_mosaic.main([str(src), str(tmp_path / "out"), "--format", "native", "--split-from",
+                             str(split_from), "--rounds", "1"]) == 0
+    ds = open_dataset(tmp_path / "out")
+    assert len(ds) == 4 and len(ds.scenes) == 1
+    for i in range(4):
+        s = ds[i]
+        k = s.target.object_id
+        want = [110.0 + (k % 2) * 224, 100.0 + (k // 2) * 224, 30, 10, 0.5]
+        np.testing.assert_allclose(s.grasps[0], want, atol=1e-3)
+        assert s.split == ("base" if s.target.category in ("mug", "shoe") else "new")

@@ -351,6 +351,50 @@ def test_attention_loss_is_the_kl_to_the_grasp_centre_histogram():
     assert "l_attention" not in logs  # off unless configured (the paper's loss)
 
 
+def test_alignment_loss_pairs_each_prompt_with_its_grasp_region():
+    """``lambda_align``'s InfoNCE: low when each sample's image tokens at its grasp centres match its own
+    prompt, high when they match another's; a prompt (nearly) the same as a sample's own is no negative."""
+    from lgdkit.model.lgd import LGD
+
+    torch.manual_seed(0)
+    m = LGD(make_config("tiny", lambda_align=1.0))
+    head = m.core.head
+    g, B, L = head.grid, 4, 3
+    tokens = torch.randn(B, L, head.text_proj[0].in_features)
+    mask = torch.ones(B, L, dtype=torch.bool)
+    with torch.no_grad():
+        text = head.text_proj(tokens).mean(1)  # [B, d]
+    cells = [(0, 1), (2, 3), (3, 0), (1, 1)]  # each sample's grasp cell (row, col)
+    grasps = torch.tensor([[[(c + 0.5) * 16, (r + 0.5) * 16, 10, 5, 0]] for r, c in cells])
+    gmask = torch.ones(B, 1, dtype=torch.bool)
+
+    def fmap_of(vectors):
+        f = torch.zeros(B, text.shape[1], g, g)
+        for i, (r, c) in enumerate(cells):
+            f[i, :, r, c] = vectors[i]
+        return f
+
+    matched = head.alignment_loss(fmap_of(text), tokens, mask, grasps, gmask, 64.0, 0.01).item()
+    swapped = head.alignment_loss(fmap_of(text.roll(1, 0)), tokens, mask, grasps, gmask, 64.0, 0.01).item()
+    assert matched < 0.05 < np.log(B) < swapped
+    # two samples with the same prompt: neither is the other's negative
+    same = tokens.clone()
+    same[1] = same[0]
+    with torch.no_grad():
+        text_same = head.text_proj(same).mean(1)
+    assert head.alignment_loss(fmap_of(text_same), same, mask, grasps, gmask, 64.0, 0.01).item() < 0.05
+    # samples without grasps do not count; fewer than two that do: no term
+    none = torch.zeros_like(gmask)
+    none[0] = True
+    assert head.alignment_loss(fmap_of(text), tokens, mask, grasps, none, 64.0, 0.07).item() == 0.0
+    batch = {"image": torch.zeros(B, 3, 64, 64, dtype=torch.uint8), "prompt": ["a mug", "a drill", "a cup", "a pen"],
+             "grasps": grasps, "grasp_mask": gmask}
+    _, logs = m.training_loss(batch)
+    assert logs["l_align"] > 0
+    _, logs = LGD(make_config("tiny")).training_loss(batch)
+    assert "l_align" not in logs  # off unless configured
+
+
 def test_score_loss_labels_each_sample_with_the_success_test():
     from lgdkit.geometry import success_any
     from lgdkit.model.lgd import LGD

@@ -50,7 +50,7 @@ LIMITS: dict[str, Range] = {
     "denoiser_hidden": Range(1, 8192), "denoiser_layers": Range(1, 16), "T": Range(1, 10_000),
     "steps": Range(1, 10_000), "samples": Range(1, MAX_SAMPLES), "score_sigma": Range(0.0, 10.0, lo_open=True),
     "score_hidden": Range(1, 4096), "lambda_contrastive": Range(0.0, 1e6), "lambda_attention": Range(0.0, 1e6),
-    "diffusion_repeats": Range(1, 64),
+    "lambda_align": Range(0.0, 1e6), "align_tau": Range(0.0, 10.0, lo_open=True), "diffusion_repeats": Range(1, 64),
 }
 """The range of every numeric LGDConfig field (``LGDConfig.__post_init__`` checks them all)."""
 CHOICES: dict[str, tuple] = {
@@ -207,6 +207,13 @@ class LGDConfig:
     t = T the term is ‖ε‖² - M with no gradient; at the sampled t its weight β² = ᾱ/(1-ᾱ) reaches ~10⁴ for
     small t and swamps the diffusion loss. "late" keeps the paper's premise (x̃0 and x_t are a contrastive
     pair late in the forward process, β² ≤ 1) and gives x̃0 a usable gradient."""
+    lambda_align: float = 0.0
+    """lgdkit's option beyond the paper: weight of a text-region alignment term (InfoNCE over the batch, both
+    ways, at temperature ``align_tau``) between each sample's prompt (its projected token states, averaged)
+    and its image tokens pooled over the ground-truth grasp centres; prompts nearly the same as the
+    sample's own (cosine > 0.9) are not its negatives. 0 = off."""
+    align_tau: float = 0.07
+    """Temperature of the alignment term."""
     lambda_attention: float = 0.0
     """lgdkit's option beyond the paper: weight of an attention-supervision term, KL(p ‖ attention) between
     p, the distribution of the ground-truth grasp centres over the patch grid, and the [CLS] cross-attention

@@ -341,6 +341,32 @@ class LGDHead(nn.Module):
         return (kl * valid).sum() / valid.sum().clamp(min=1.0)
 
     @torch.jit.unused
+    def alignment_loss(self, fmap: Tensor, tokens: Tensor, mask: Tensor, grasps: Tensor, gmask: Tensor,
+                       size: float, tau: float) -> Tensor:
+        """InfoNCE between each sample's prompt and its image tokens at its ground-truth grasp centres
+        (``LGDConfig.lambda_align``); samples without grasps do not count."""
+        g = self.grid
+        B = fmap.shape[0]
+        ix = (grasps[..., 0] / size * g).floor().long().clamp(0, g - 1)
+        iy = (grasps[..., 1] / size * g).floor().long().clamp(0, g - 1)
+        p = torch.zeros(B, g * g, device=fmap.device)
+        p.scatter_add_(1, iy * g + ix, gmask.float())
+        valid = p.sum(1) > 0
+        if int(valid.sum()) < 2:
+            return fmap.new_zeros(())
+        p = p[valid] / p[valid].sum(1, keepdim=True)
+        region = F.normalize(torch.einsum("bn,bdn->bd", p, fmap[valid].flatten(2)), dim=-1)
+        m = mask[valid].float().unsqueeze(-1)
+        text = F.normalize((self.text_proj(tokens[valid]) * m).sum(1) / m.sum(1).clamp(min=1.0), dim=-1)
+        with torch.no_grad():
+            raw = F.normalize((tokens[valid] * m).sum(1), dim=-1)
+            same = (raw @ raw.T) > 0.9
+            same.fill_diagonal_(False)
+        logits = (region @ text.T / tau).masked_fill(same, float("-inf"))
+        target = torch.arange(logits.shape[0], device=fmap.device)
+        return 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
+
+    @torch.jit.unused
     def training_loss(self, patches: Tensor, tokens: Tensor, mask: Tensor, grasps: Tensor, gmask: Tensor,
                       codec: GraspCodec, cfg: LGDConfig) -> Tuple[Tensor, dict]:
         """L = L_diffusion (MSE on x0) + λ·L_contrastive [+ λ_att·L_attention]; see ``LGD.training_loss``."""
@@ -377,6 +403,10 @@ class LGDHead(nn.Module):
             l_con = (contrastive_loss(est, x_c, self.diffusion.ab(t_c)) * w).sum() / denom
             loss = loss + cfg.lambda_contrastive * l_con
             logs["l_contrastive"] = float(l_con.detach())
+        if cfg.lambda_align > 0 and self.use_text:
+            l_al = self.alignment_loss(fmap, tokens, mask, grasps, gmask, float(cfg.image_size), cfg.align_tau)
+            loss = loss + cfg.lambda_align * l_al
+            logs["l_align"] = float(l_al.detach())
         if cfg.lambda_attention > 0:
             l_att = self.attention_loss(attn, grasps, gmask, float(cfg.image_size))
             loss = loss + cfg.lambda_attention * l_att

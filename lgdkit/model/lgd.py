@@ -324,16 +324,21 @@ class LGDHead(nn.Module):
         return f.squeeze(2).transpose(1, 2).reshape(B * R, fmap.shape[1])
 
     @torch.jit.unused
+    def centre_counts(self, grasps: Tensor, gmask: Tensor, size: float) -> Tensor:
+        """How many of each sample's ground-truth grasps (grasps [B, G, 5] in model-input pixels, gmask [B, G])
+        are centred in each cell of the patch grid: [B, N]."""
+        g = self.grid
+        ix = (grasps[..., 0] / size * g).floor().long().clamp(0, g - 1)
+        iy = (grasps[..., 1] / size * g).floor().long().clamp(0, g - 1)
+        p = torch.zeros(grasps.shape[0], g * g, device=grasps.device)
+        return p.scatter_add_(1, iy * g + ix, gmask.float())
+
+    @torch.jit.unused
     def attention_loss(self, attn: Tensor, grasps: Tensor, gmask: Tensor, size: float) -> Tensor:
         """Cross-entropy H(p, attn) - H(p) (= KL(p || attn) >= 0) between the guiding region attn [B, N] and p,
         the histogram of the ground-truth grasp centres (grasps [B, G, 5] in model-input pixels, gmask [B, G])
         over the patch grid; samples without grasps do not count."""
-        g = self.grid
-        B = attn.shape[0]
-        ix = (grasps[..., 0] / size * g).floor().long().clamp(0, g - 1)
-        iy = (grasps[..., 1] / size * g).floor().long().clamp(0, g - 1)
-        p = torch.zeros(B, g * g, device=attn.device)
-        p.scatter_add_(1, iy * g + ix, gmask.float())
+        p = self.centre_counts(grasps, gmask, size)
         n = p.sum(1, keepdim=True)
         valid = (n[:, 0] > 0).float()
         p = p / n.clamp(min=1.0)
@@ -345,12 +350,7 @@ class LGDHead(nn.Module):
                        size: float, tau: float) -> Tensor:
         """InfoNCE between each sample's prompt and its image tokens at its ground-truth grasp centres
         (``LGDConfig.lambda_align``); samples without grasps do not count."""
-        g = self.grid
-        B = fmap.shape[0]
-        ix = (grasps[..., 0] / size * g).floor().long().clamp(0, g - 1)
-        iy = (grasps[..., 1] / size * g).floor().long().clamp(0, g - 1)
-        p = torch.zeros(B, g * g, device=fmap.device)
-        p.scatter_add_(1, iy * g + ix, gmask.float())
+        p = self.centre_counts(grasps, gmask, size)
         valid = p.sum(1) > 0
         if int(valid.sum()) < 2:
             return fmap.new_zeros(())

@@ -123,9 +123,6 @@ class _ExportStages(torch.nn.Module):
         self.steps = steps
         self.samples = samples
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.core.encode_image(images)
-
     @torch.jit.export
     def text(self, prompt: str) -> Tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
